@@ -1,0 +1,1 @@
+"""Chunk policies: the protocol the engine calls, and the policies vlash ships."""

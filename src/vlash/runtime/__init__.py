@@ -1,0 +1,1 @@
+"""Deployment runtime: one engine for every inference mode and every clock."""
