@@ -1,0 +1,76 @@
+"""Action quantization: group q consecutive actions into one macro-action.
+
+Executing the macro-actions moves the robot along the same trajectory in ~H/q ticks.
+The chunk is treated as a trajectory sampled at integer times 0..H and re-sampled at times
+q, 2q, ... (capped at H), with linear interpolation for non-integer q:
+
+- delta dims: the cumulative displacement P(τ) is interpolated and each macro-action is
+  P(τ_{i+1}) - P(τ_i); for integer q this is the plain sum of the group, and in every case
+  the macro-actions add up to the chunk's total, so the end state is preserved.
+- absolute dims: the commanded position X(τ) (X(k) = a_{k-1}) is interpolated; for integer
+  q this is the group's last action.
+- discrete dims (e.g. a gripper open/close command) are never summed nor interpolated:
+  they take the last action fully inside the group.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from vlash.core.action_space import ActionSpace
+
+
+def num_macro_actions(horizon: int, q: float) -> int:
+    """Macro-actions produced from a chunk of `horizon` actions (last group may be partial)."""
+    _check_q(q)
+    return math.ceil(horizon / q - 1e-9)
+
+
+def _check_q(q: float) -> None:
+    if not (math.isfinite(q) and q >= 1.0):
+        raise ValueError(f"quantization factor q must be a finite number >= 1, got {q}")
+
+
+def macro_times(horizon: int, q: float) -> np.ndarray:
+    """End times τ_1..τ_M of the macro-actions, in units of original actions."""
+    m = num_macro_actions(horizon, q)
+    return np.minimum(np.arange(1, m + 1) * q, horizon)
+
+
+def quantize(chunk: np.ndarray, q: float, space: ActionSpace) -> np.ndarray:
+    """[..., H, A] -> [..., ceil(H/q), A]. q = 1 returns the chunk unchanged."""
+    _check_q(q)
+    chunk = np.asarray(chunk, dtype=np.float64)
+    if chunk.ndim < 2 or chunk.shape[-1] != space.action_dim:
+        raise ValueError(f"chunk must be [..., H, {space.action_dim}], got shape {chunk.shape}")
+    if q == 1.0:
+        return chunk.copy()
+    horizon = chunk.shape[-2]
+    tau = macro_times(horizon, q)  # [M]
+    lo = np.floor(tau).astype(int)
+    frac = tau - lo
+    hi = np.minimum(lo + 1, horizon)
+
+    out = np.empty(chunk.shape[:-2] + (len(tau), chunk.shape[-1]), dtype=np.float64)
+    # Cumulative displacement P(0..H) for delta dims.
+    zeros = np.zeros(chunk.shape[:-2] + (1, chunk.shape[-1]))
+    cum = np.concatenate([zeros, np.cumsum(chunk, axis=-2)], axis=-2)
+    p = cum[..., lo, :] * (1 - frac)[:, None] + cum[..., hi, :] * frac[:, None]
+    p_prev = np.concatenate([zeros, p[..., :-1, :]], axis=-2)
+    delta = p - p_prev
+
+    # Commanded position X(k) = a_{k-1}, k >= 1 (tau >= 1 since q >= 1).
+    x_lo = chunk[..., lo - 1, :]
+    x_hi = chunk[..., hi - 1, :]
+    absolute = x_lo * (1 - frac)[:, None] + x_hi * frac[:, None]
+
+    for i, kind in enumerate(space.kinds):
+        if kind == "delta":
+            out[..., i] = delta[..., i]
+        elif kind == "absolute":
+            out[..., i] = absolute[..., i]
+        else:
+            out[..., i] = x_lo[..., i]
+    return out

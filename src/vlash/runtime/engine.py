@@ -1,0 +1,316 @@
+"""The control loop: one engine for every mode and both clocks.
+
+Each tick, in this order:
+  1. wait for the tick (SimClock: instant; WallClock: real time), inject scheduled events,
+  2. read the observation and validate the robot state,
+  3. take finished inferences from the worker, validate and place their chunks,
+  4. start the next inference if the mode says so (conditioned as the mode says),
+  5. execute the action the placed chunks assign to this tick, or hold / stop if none.
+
+A chunk is never executed past its end or past a planned hand-over; a tick without an
+action is a stall, recorded with its reason.
+"""
+
+from __future__ import annotations
+
+import time
+from collections import deque
+from collections.abc import Iterable
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from vlash.core import features
+from vlash.core.offsets import select_offset_steps
+from vlash.core.quantize import num_macro_actions, quantize
+from vlash.core.rollforward import ActionRollForward, StateEstimator
+from vlash.runtime.clock import SimClock, WallClock
+from vlash.runtime.errors import (
+    ChunkError,
+    InferenceError,
+    InferenceTimeoutError,
+    ObservationError,
+)
+from vlash.runtime.modes import MODES, TRIGGERS, PlacedChunk, Schedule, SchedulerView, make_mode
+from vlash.runtime.robot import Episodic, Eventful, Robot
+from vlash.runtime.timeline import InferenceRecord, Timeline
+from vlash.runtime.workers import InferenceRequest, InferenceResult, SimulatedDelayWorker, Worker
+
+STARVATION = ("hold", "stop")
+BAD_CHUNK = ("raise", "drop")
+
+
+@dataclass(frozen=True)
+class EngineConfig:
+    mode: str = "vlash"
+    """sync | naive | vlash | rtc"""
+    execution_horizon: int = 4
+    """K: actions executed from each chunk (in macro-actions when quantizing)."""
+    trigger: str = "period"
+    """period: start an inference every K ticks; back_to_back: as soon as the last one lands."""
+    quantization: float = 1.0
+    """q >= 1: macro-actions per chunk = ceil(H / q). Not combinable with rtc."""
+    on_starvation: str = "hold"
+    """hold: send the hold action when no chunk covers a tick; stop: end the run there."""
+    on_bad_chunk: str = "raise"
+    """raise: stop with ChunkError; drop: discard the chunk, count it, keep the old one."""
+    trained_offsets: tuple[int, ...] | None = None
+    """Offsets the policy was fine-tuned with (VLASH): the roll-forward uses the smallest one
+    covering the delay estimate. None: roll forward exactly the delay estimate."""
+    latency_window: int = 8
+    """Wall clock: the delay estimate is the max delay (in ticks) of the last N inferences."""
+    initial_delay_steps: int = 1
+    """Wall clock: the delay estimate before any inference has been measured."""
+    inference_timeout_s: float = 30.0
+    record_states: bool = True
+
+    def __post_init__(self) -> None:
+        checks = [
+            ("mode", self.mode, MODES),
+            ("trigger", self.trigger, TRIGGERS),
+            ("on_starvation", self.on_starvation, STARVATION),
+            ("on_bad_chunk", self.on_bad_chunk, BAD_CHUNK),
+        ]
+        for name, value, valid in checks:
+            if value not in valid:
+                raise ValueError(f"unknown {name} {value!r}; valid: {list(valid)}")
+        if self.mode == "rtc" and self.quantization != 1.0:
+            raise ValueError(
+                "quantization is not supported with rtc: its frozen prefix is defined in the "
+                "policy's own action steps"
+            )
+        if self.latency_window < 1:
+            raise ValueError("latency_window must be >= 1")
+
+
+@dataclass
+class _InFlight:
+    request_id: int
+    tick: int
+    submitted_s: float
+    handover_tick: int | None
+    record: InferenceRecord
+
+
+@dataclass
+class _Counters:
+    dropped_chunks: int = 0
+    late_offsets: int = 0
+    events: list[int] = field(default_factory=list)
+
+
+class Engine:
+    """Drives `robot` with chunks from `worker` under `clock`, in the configured mode."""
+
+    def __init__(
+        self,
+        robot: Robot,
+        worker: Worker,
+        config: EngineConfig,
+        clock: SimClock | WallClock | None = None,
+        estimator: StateEstimator | None = None,
+    ):
+        self.robot = robot
+        self.worker = worker
+        self.config = config
+        self.clock = clock or SimClock()
+        spec = worker.spec
+        space = spec.action_space
+        if space.action_dim != robot.action_space.action_dim:
+            raise ValueError(
+                f"policy action dim {space.action_dim} != robot action dim {robot.action_space.action_dim}"
+            )
+        if space.state_dim != robot.action_space.state_dim:
+            raise ValueError(
+                f"policy state dim {space.state_dim} != robot state dim {robot.action_space.state_dim}"
+            )
+        if config.mode == "rtc" and not spec.supports_rtc:
+            raise ValueError("mode 'rtc' needs a policy with supports_rtc=True (guided sampling)")
+        if isinstance(worker, SimulatedDelayWorker) == self.clock.real_time:
+            raise ValueError(
+                "the simulated-delay worker goes with SimClock; thread/process workers with WallClock"
+            )
+        self.space = space
+        self.policy_horizon = spec.horizon
+        self.horizon = num_macro_actions(spec.horizon, config.quantization)
+        self.mode = make_mode(
+            config.mode,
+            horizon=self.horizon,
+            execution_horizon=config.execution_horizon,
+            trigger=config.trigger,
+        )
+        sim_delay = getattr(worker, "delay_steps", None)
+        if sim_delay is not None and config.mode in ("naive", "rtc"):
+            if config.execution_horizon + sim_delay > self.horizon:
+                raise ValueError(
+                    f"mode {config.mode} executes chunk indices Δ..Δ+K-1: needs K + Δ <= H, got "
+                    f"K={config.execution_horizon}, Δ={sim_delay}, H={self.horizon}"
+                )
+        self.estimator = estimator or ActionRollForward(space)
+
+    # ---------------------------------------------------------------------------------
+    def _delay_estimate(self, measured: deque[int]) -> int:
+        sim_delay = getattr(self.worker, "delay_steps", None)
+        if sim_delay is not None:
+            delay = sim_delay
+        else:
+            delay = max(measured) if measured else self.config.initial_delay_steps
+        if self.config.mode == "vlash" and self.config.trained_offsets is not None:
+            choice = select_offset_steps(delay, self.config.trained_offsets)
+            return choice.offset
+        return delay
+
+    def _validate_state(self, obs: dict, tick: int) -> np.ndarray:
+        if features.STATE not in obs:
+            raise ObservationError(
+                f"observation at tick {tick} has no {features.STATE!r}; keys: {sorted(obs)}"
+            )
+        state = np.asarray(obs[features.STATE], dtype=np.float64)
+        want = (self.robot.num_envs, self.space.state_dim)
+        if state.shape != want:
+            raise ObservationError(f"robot state at tick {tick} has shape {state.shape}, expected {want}")
+        if not np.isfinite(state).all():
+            raise ObservationError(f"robot state at tick {tick} contains NaN/inf")
+        return state
+
+    def _validate_chunk(self, res: InferenceResult) -> np.ndarray:
+        if res.error is not None:
+            raise InferenceError(f"policy raised during inference {res.request_id}:\n{res.error}")
+        chunk = res.chunk
+        want = (self.robot.num_envs, self.policy_horizon, self.space.action_dim)
+        if chunk is None or chunk.shape != want:
+            raise ChunkError(
+                f"inference {res.request_id} returned a chunk of shape "
+                f"{None if chunk is None else chunk.shape}, expected [B, H, A] = {list(want)}"
+            )
+        if not np.isfinite(chunk).all():
+            raise ChunkError(f"inference {res.request_id} returned a chunk with NaN/inf")
+        return quantize(chunk, self.config.quantization, self.space)
+
+    # ---------------------------------------------------------------------------------
+    def run(self, max_ticks: int, *, events: Iterable[int] = (), seed: int | None = None) -> Timeline:
+        """Run up to `max_ticks` ticks (fewer if every env is done or the run stops)."""
+        cfg = self.config
+        events = sorted(set(int(e) for e in events))
+        if events and not isinstance(self.robot, Eventful):
+            raise ValueError("events were requested but the robot has no inject_event()")
+        timeline = Timeline(
+            mode=cfg.mode,
+            period_s=self.clock.period_s,
+            real_time=self.clock.real_time,
+            execution_horizon=cfg.execution_horizon,
+            horizon=self.horizon,
+        )
+        self.robot.reset(seed=seed)
+        schedule = Schedule()
+        in_flight: _InFlight | None = None
+        last_start: int | None = None
+        last_action: np.ndarray | None = None
+        measured: deque[int] = deque(maxlen=cfg.latency_window)
+        next_id = 0
+        executed_any = False
+        counters = _Counters()
+        self.clock.start()
+        try:
+            for tick in range(max_ticks):
+                t_now = self.clock.wait_tick(tick)
+                if events and tick == events[0]:
+                    self.robot.inject_event()
+                    counters.events.append(events.pop(0))
+                obs = self.robot.get_observation()
+                state = self._validate_state(obs, tick)
+
+                # 3. land finished inferences.
+                def land(results: list[InferenceResult], tick=tick) -> None:
+                    nonlocal in_flight
+                    for res in results:
+                        if in_flight is None or res.request_id != in_flight.request_id:
+                            continue  # a stale result (e.g. after a drop) is never executed
+                        rec = in_flight.record
+                        rec.end_tick = tick
+                        rec.compute_s = res.compute_s
+                        rec.latency_s = time.perf_counter() - in_flight.submitted_s
+                        measured.append(tick - in_flight.tick)
+                        try:
+                            chunk = self._validate_chunk(res)
+                        except ChunkError:
+                            if cfg.on_bad_chunk == "raise":
+                                raise
+                            rec.status = "dropped"
+                            counters.dropped_chunks += 1
+                            in_flight = None
+                            continue
+                        start, end = self.mode.place(in_flight.tick, tick, in_flight.handover_tick)
+                        schedule.place(PlacedChunk(in_flight.request_id, chunk, start, end), tick)
+                        rec.status = "ok"
+                        in_flight = None
+
+                land(self.worker.poll(tick))
+                if in_flight is not None and self.clock.real_time:
+                    waited = time.perf_counter() - in_flight.submitted_s
+                    if waited > cfg.inference_timeout_s:
+                        raise InferenceTimeoutError(
+                            f"inference {in_flight.request_id} still running after {waited:.1f} s "
+                            f"(timeout {cfg.inference_timeout_s} s)"
+                        )
+
+                # 4. maybe start the next inference.
+                view = SchedulerView(
+                    tick=tick,
+                    schedule=schedule,
+                    in_flight=in_flight is not None,
+                    last_start_tick=last_start,
+                    delay_estimate=self._delay_estimate(measured),
+                )
+                if self.mode.should_start(view):
+                    cond = self.mode.condition(view, state, self.estimator, obs)
+                    if cond.handover_tick is not None:
+                        schedule.truncate(cond.handover_tick)
+                    policy_obs = dict(obs)
+                    policy_obs[features.STATE] = cond.state.astype(np.float32)
+                    rec = InferenceRecord(
+                        request_id=next_id,
+                        start_tick=tick,
+                        start_s=t_now,
+                        conditioned_state=cond.state.copy() if cfg.record_states else None,
+                        observed_state=state.copy() if cfg.record_states else None,
+                        pending=cond.pending,
+                        delay_estimate=view.delay_estimate,
+                    )
+                    timeline.inferences.append(rec)
+                    in_flight = _InFlight(next_id, tick, time.perf_counter(), cond.handover_tick, rec)
+                    self.worker.submit(InferenceRequest(next_id, tick, policy_obs, cond.rtc))
+                    next_id += 1
+                    last_start = tick
+                    land(self.worker.poll(tick))  # Δ = 0 lands in the same tick
+
+                # 5. act.
+                hit = schedule.action_at(tick)
+                if hit is not None:
+                    chunk, index = hit
+                    action = chunk.actions[:, index]
+                    executed_any = True
+                    timeline.record_tick(tick, t_now, chunk.chunk_id, index, "", action, state)
+                else:
+                    if not executed_any:
+                        reason = "warmup"
+                    elif self.mode.stall_is_by_design() and in_flight is not None:
+                        reason = "sync_wait"
+                    else:
+                        reason = "starved"
+                    if reason == "starved" and cfg.on_starvation == "stop":
+                        timeline.stopped = f"starved at tick {tick}: no chunk covered it"
+                        timeline.record_tick(tick, t_now, -1, -1, reason, None, state)
+                        break
+                    action = self.space.hold_action(state, last_action)
+                    timeline.record_tick(tick, t_now, -1, -1, reason, action, state)
+                self.robot.send_action(action)
+                last_action = action
+                if isinstance(self.robot, Episodic) and np.all(self.robot.done()):
+                    break
+        finally:
+            self.worker.close()
+        timeline.dropped_chunks = counters.dropped_chunks
+        timeline.events = counters.events
+        timeline.overruns = self.clock.overruns
+        return timeline

@@ -1,0 +1,238 @@
+"""The four inference modes. They differ in three decisions only:
+
+- WHEN the next inference starts (`should_start`),
+- WHICH state it is conditioned on, and with which extra inputs (`condition`),
+- WHERE the new chunk is placed on the tick axis when it arrives (`place`).
+
+Timelines for H=8, K=4, Δ=2 under the simulated clock (cN[i] = index i of chunk N,
+"--" = a stall, ^ = an inference starts):
+
+    tick     0   1   2      3      4      5      6      7      8
+    sync     ^-- --  c0[0]  c0[1]  c0[2]  c0[3]  ^--    --     c1[0]   (state s_0, s_6)
+    naive    ^-- --  c0[2]  c0[3]  ^c0[4] c0[5]  c1[2]  c1[3]  ^c1[4]  (state s_0, s_4)
+    vlash    ^-- --  c0[0]  c0[1]  ^c0[2] c0[3]  c1[0]  c1[1]  ^c1[2]  (state s_0, s_4 + c0[2:4])
+    rtc      like naive, and the policy is handed c0[4:8] as the frozen prefix (d=2, s=4)
+
+Naive executes each chunk from index Δ: its first Δ actions were planned for ticks that
+already passed. VLASH conditions on the state after the Δ pending actions, so its chunk is
+planned for the tick at which it takes over and runs from index 0.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from vlash.policies.base import RTCGuidance
+
+MODES = ("sync", "naive", "vlash", "rtc")
+TRIGGERS = ("period", "back_to_back")
+
+
+@dataclass
+class PlacedChunk:
+    """A chunk placed on the tick axis: index i executes at tick start_tick + i, for ticks
+    before end_tick only (never past the chunk's end, nor past a planned hand-over)."""
+
+    chunk_id: int
+    actions: np.ndarray  # [B, H, A]
+    start_tick: int
+    end_tick: int
+
+    def index_at(self, tick: int) -> int | None:
+        if self.start_tick <= tick < self.end_tick:
+            return tick - self.start_tick
+        return None
+
+
+class Schedule:
+    """The placed chunks that may still execute. At any tick the newest chunk that has
+    started owns the tick; once a newer chunk has started, an older one never runs again
+    (its remaining actions are stale). A chunk that arrived early waits for its start tick
+    while the previous one finishes."""
+
+    def __init__(self) -> None:
+        self.chunks: list[PlacedChunk] = []
+
+    def place(self, chunk: PlacedChunk, tick: int) -> None:
+        self.chunks.append(chunk)
+        # Drop chunks that can never own a tick again: everything older than the owner now.
+        owner = self.owner(tick)
+        self.chunks = [c for c in self.chunks if c is owner or c.start_tick > tick]
+
+    def owner(self, tick: int) -> PlacedChunk | None:
+        started = [c for c in self.chunks if c.start_tick <= tick]
+        return max(started, key=lambda c: (c.start_tick, c.chunk_id)) if started else None
+
+    def action_at(self, tick: int) -> tuple[PlacedChunk, int] | None:
+        c = self.owner(tick)
+        if c is None:
+            return None
+        i = c.index_at(tick)
+        return None if i is None else (c, i)
+
+    def upcoming(self, tick: int, n: int) -> np.ndarray | None:
+        """The next (up to) n actions the robot will execute from `tick` on: [B, m, A], m <= n.
+        None when nothing is scheduled at all."""
+        if not self.chunks:
+            return None
+        out = []
+        for t in range(tick, tick + n):
+            hit = self.action_at(t)
+            if hit is None:
+                break
+            out.append(hit[0].actions[:, hit[1]])
+        ref = self.chunks[-1].actions
+        if not out:
+            return np.zeros(ref.shape[:1] + (0,) + ref.shape[2:], dtype=ref.dtype)
+        return np.stack(out, axis=1)
+
+    def truncate(self, tick: int) -> None:
+        """Nothing already placed executes at or after `tick` (a hand-over is planned there)."""
+        for c in self.chunks:
+            c.end_tick = min(c.end_tick, max(tick, c.start_tick))
+
+
+@dataclass(frozen=True)
+class SchedulerView:
+    """What a mode may look at when deciding."""
+
+    tick: int
+    schedule: Schedule
+    in_flight: bool
+    last_start_tick: int | None
+    delay_estimate: int
+    """Δ in ticks: exact under the simulated clock, estimated from measurements otherwise."""
+
+
+@dataclass(frozen=True)
+class Conditioning:
+    state: np.ndarray
+    """[B, S] the state written into the observation for the policy."""
+    handover_tick: int | None
+    """Tick the current chunk must stop at (VLASH); None keeps it running until replaced."""
+    pending: int
+    """How many pending actions the state was rolled forward over."""
+    rtc: RTCGuidance | None = None
+
+
+class Mode:
+    name: str = ""
+
+    def __init__(self, *, horizon: int, execution_horizon: int, trigger: str = "period"):
+        if trigger not in TRIGGERS:
+            raise ValueError(f"unknown trigger {trigger!r}; valid: {list(TRIGGERS)}")
+        if not 1 <= execution_horizon <= horizon:
+            raise ValueError(
+                f"execution horizon K={execution_horizon} must be in [1, H={horizon}] for mode {self.name}"
+            )
+        self.horizon = horizon
+        self.execution_horizon = execution_horizon
+        self.trigger = trigger
+
+    # WHEN -----------------------------------------------------------------------------
+    def should_start(self, v: SchedulerView) -> bool:
+        """Async default: every K ticks (or back to back), one inference in flight at most.
+        A due inference that is blocked by the one in flight starts as soon as it lands."""
+        if v.in_flight:
+            return False
+        if v.last_start_tick is None or self.trigger == "back_to_back":
+            return True
+        return v.tick - v.last_start_tick >= self.execution_horizon
+
+    # WHICH ----------------------------------------------------------------------------
+    def condition(self, v: SchedulerView, state: np.ndarray, estimator, observation) -> Conditioning:
+        return Conditioning(state=state, handover_tick=None, pending=0)
+
+    # WHERE ----------------------------------------------------------------------------
+    def place(self, request_tick: int, arrival_tick: int, handover_tick: int | None) -> tuple[int, int]:
+        """(start_tick, end_tick) of a chunk requested at request_tick that arrived now.
+        Async default: the chunk was planned for ticks from the request on, so the first
+        (arrival - request) actions are in the past and are skipped."""
+        return request_tick, request_tick + self.horizon
+
+    def stall_is_by_design(self) -> bool:
+        """Whether waiting for inference is part of the mode (sync) rather than starvation."""
+        return False
+
+
+class SyncMode(Mode):
+    """Stop, infer on the current state, execute K actions, repeat."""
+
+    name = "sync"
+
+    def should_start(self, v: SchedulerView) -> bool:
+        if v.in_flight:
+            return False
+        nxt = v.schedule.upcoming(v.tick, 1)
+        return nxt is None or nxt.shape[1] == 0
+
+    def place(self, request_tick, arrival_tick, handover_tick):
+        return arrival_tick, arrival_tick + self.execution_horizon
+
+    def stall_is_by_design(self) -> bool:
+        return True
+
+
+class NaiveAsyncMode(Mode):
+    """Infer while executing, on the current (soon stale) state; switch when it arrives."""
+
+    name = "naive"
+
+
+class VLASHMode(Mode):
+    """Infer while executing, on the state rolled forward over the pending actions; the new
+    chunk takes over at index 0 exactly when those actions are done."""
+
+    name = "vlash"
+
+    def condition(self, v, state, estimator, observation) -> Conditioning:
+        pending = v.schedule.upcoming(v.tick, v.delay_estimate)
+        n = 0 if pending is None else pending.shape[1]
+        future = estimator(state, pending, observation) if n > 0 else state
+        return Conditioning(state=future, handover_tick=v.tick + n, pending=n)
+
+    def place(self, request_tick, arrival_tick, handover_tick):
+        # Late arrival: the old chunk stopped at the hand-over and the robot held still, so
+        # it is still at the state the chunk was planned from; start at index 0 now.
+        start = max(arrival_tick, handover_tick)
+        return start, start + self.horizon
+
+
+class RTCMode(Mode):
+    """Real-time chunking: current state, and the policy inpaints the actions that will
+    execute during the delay (the frozen prefix) with guidance that fades over the overlap."""
+
+    name = "rtc"
+
+    def condition(self, v, state, estimator, observation) -> Conditioning:
+        upcoming = v.schedule.upcoming(v.tick, self.horizon)
+        if upcoming is None:
+            return Conditioning(state=state, handover_tick=None, pending=0)
+        b, n, a = upcoming.shape
+        prev = np.zeros((b, self.horizon, a), dtype=np.float64)
+        prev[:, :n] = upcoming
+        guidance = RTCGuidance(
+            prev_actions=prev,
+            num_valid=n,
+            delay=min(v.delay_estimate, n),
+            execution_horizon=self.execution_horizon,
+        )
+        return Conditioning(state=state, handover_tick=None, pending=0, rtc=guidance)
+
+
+_MODES: dict[str, type[Mode]] = {
+    "sync": SyncMode,
+    "naive": NaiveAsyncMode,
+    "vlash": VLASHMode,
+    "rtc": RTCMode,
+}
+
+
+def make_mode(name: str, **kw) -> Mode:
+    try:
+        cls = _MODES[name]
+    except KeyError:
+        raise ValueError(f"unknown mode {name!r}; valid: {list(MODES)}") from None
+    return cls(**kw)

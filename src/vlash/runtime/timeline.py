@@ -1,0 +1,172 @@
+"""What happened at every tick, and the metrics computed from it.
+
+The timeline is the single source of truth for benchmarks and plots: which chunk and
+index executed at each tick (or why nothing did), when each inference started and landed,
+and which state it was conditioned on.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+
+@dataclass
+class InferenceRecord:
+    request_id: int
+    start_tick: int
+    start_s: float
+    conditioned_state: np.ndarray | None
+    """[B, S] the state the policy saw (rolled forward under VLASH)."""
+    observed_state: np.ndarray | None
+    """[B, S] the robot state measured at the start tick."""
+    pending: int
+    """Pending actions rolled forward (VLASH), else 0."""
+    delay_estimate: int
+    end_tick: int | None = None
+    compute_s: float | None = None
+    """Time inside policy.infer."""
+    latency_s: float | None = None
+    """Submit -> landed in the control loop (includes transport and tick quantization)."""
+    status: str = "in_flight"
+    """in_flight | ok | dropped"""
+
+    @property
+    def delay_ticks(self) -> int | None:
+        return None if self.end_tick is None else self.end_tick - self.start_tick
+
+
+@dataclass
+class Timeline:
+    mode: str
+    period_s: float
+    real_time: bool
+    execution_horizon: int
+    horizon: int
+    ticks: list[int] = field(default_factory=list)
+    times_s: list[float] = field(default_factory=list)
+    chunk_ids: list[int] = field(default_factory=list)
+    indices: list[int] = field(default_factory=list)
+    stall_reasons: list[str] = field(default_factory=list)
+    actions: list[np.ndarray | None] = field(default_factory=list)
+    states: list[np.ndarray] = field(default_factory=list)
+    inferences: list[InferenceRecord] = field(default_factory=list)
+    events: list[int] = field(default_factory=list)
+    stopped: str | None = None
+    dropped_chunks: int = 0
+    overruns: int = 0
+
+    def record_tick(self, tick, t, chunk_id, index, stall, action, state) -> None:
+        self.ticks.append(tick)
+        self.times_s.append(t)
+        self.chunk_ids.append(chunk_id)
+        self.indices.append(index)
+        self.stall_reasons.append(stall)
+        self.actions.append(None if action is None else np.array(action, dtype=np.float64))
+        self.states.append(state)
+
+    # --- views ---------------------------------------------------------------------
+    def executed(self) -> list[tuple[int, int]]:
+        """(chunk_id, index) per tick; (-1, -1) for a stall. Handy for exact-timeline tests."""
+        return list(zip(self.chunk_ids, self.indices, strict=True))
+
+    def action_array(self) -> np.ndarray:
+        """[T, B, A] executed actions (hold actions at stalls)."""
+        return np.stack([a for a in self.actions if a is not None])
+
+    def state_array(self) -> np.ndarray:
+        """[T, B, S] robot states observed at each tick."""
+        return np.stack(self.states)
+
+    # --- metrics -------------------------------------------------------------------
+    def stall_ticks(self) -> dict[str, int]:
+        out = {"warmup": 0, "sync_wait": 0, "starved": 0}
+        for r in self.stall_reasons:
+            if r:
+                out[r] += 1
+        return out
+
+    def boundary_discontinuity(self) -> tuple[float, float]:
+        """(mean |a_u - a_prev| at chunk switches, same within chunks), batch-averaged L2,
+        between consecutive executed (non-stall) actions."""
+        prev_a, prev_c = None, None
+        switch, within = [], []
+        for c, a in zip(self.chunk_ids, self.actions, strict=True):
+            if c < 0 or a is None:
+                continue
+            if prev_a is not None:
+                step = float(np.linalg.norm(a - prev_a, axis=-1).mean())
+                (switch if c != prev_c else within).append(step)
+            prev_a, prev_c = a, c
+        return (
+            float(np.mean(switch)) if switch else float("nan"),
+            float(np.mean(within)) if within else float("nan"),
+        )
+
+    def jerk_rms(self) -> float:
+        """RMS third time-derivative of the observed robot state (units/s^3)."""
+        if len(self.states) < 4:
+            return float("nan")
+        s = self.state_array()
+        j = np.diff(s, n=3, axis=0) / self.period_s**3
+        return float(np.sqrt(np.mean(j**2)))
+
+    def jitter_ms(self) -> tuple[float, float] | None:
+        """(p50, p99) of |tick interval - period| in ms; None under the simulated clock."""
+        if not self.real_time or len(self.times_s) < 3:
+            return None
+        dev = np.abs(np.diff(self.times_s) - self.period_s) * 1e3
+        return float(np.percentile(dev, 50)), float(np.percentile(dev, 99))
+
+    def reaction_ticks(self) -> list[int]:
+        """Per injected event e: ticks from e until the first executed action of a chunk whose
+        observation was taken at or after e (the robot cannot react before that)."""
+        out = []
+        first_exec: dict[int, int] = {}
+        for t, c in zip(self.ticks, self.chunk_ids, strict=True):
+            if c >= 0 and c not in first_exec:
+                first_exec[c] = t
+        for e in self.events:
+            for rec in self.inferences:
+                if rec.start_tick >= e and rec.request_id in first_exec:
+                    out.append(first_exec[rec.request_id] - e)
+                    break
+        return out
+
+    def metrics(self) -> dict[str, Any]:
+        done = [r for r in self.inferences if r.end_tick is not None]
+        lat = [r.latency_s * 1e3 for r in done if r.latency_s is not None]
+        comp = [r.compute_s * 1e3 for r in done if r.compute_s is not None]
+        delays = [r.delay_ticks for r in done]
+        disc, within = self.boundary_discontinuity()
+        react = self.reaction_ticks()
+        jitter = self.jitter_ms()
+        stalls = self.stall_ticks()
+        return {
+            "mode": self.mode,
+            "ticks": len(self.ticks),
+            "inferences": len(self.inferences),
+            "compute_ms_mean": _mean(comp),
+            "latency_ms_mean": _mean(lat) if self.real_time else None,
+            "latency_ms_max": max(lat) if (lat and self.real_time) else None,
+            "delay_ticks_mean": _mean(delays),
+            "delay_ticks_max": max(delays) if delays else None,
+            "stall_ticks": sum(stalls.values()),
+            "stall_ticks_by_reason": stalls,
+            "boundary_discontinuity": disc,
+            "within_chunk_step": within,
+            "jerk_rms": self.jerk_rms(),
+            "jitter_p50_ms": None if jitter is None else jitter[0],
+            "jitter_p99_ms": None if jitter is None else jitter[1],
+            "reaction_ticks": react,
+            "reaction_ms_mean": _mean([r * self.period_s * 1e3 for r in react]),
+            "dropped_chunks": self.dropped_chunks,
+            "overruns": self.overruns,
+            "stopped": self.stopped,
+        }
+
+
+def _mean(xs) -> float | None:
+    return float(np.mean(xs)) if len(xs) else None

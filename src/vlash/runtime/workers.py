@@ -1,0 +1,257 @@
+"""Where inference runs: inline (simulated delay), a background thread, or a child process.
+
+All workers share one protocol: `submit` a request, `poll` for finished results without
+blocking, `close` always. A policy that raises comes back as a result carrying the
+traceback; a process that dies is detected at the next poll. None of these ever blocks the
+control loop for longer than a queue operation.
+"""
+
+from __future__ import annotations
+
+import multiprocessing as mp
+import queue
+import threading
+import time
+import traceback
+from collections.abc import Callable
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from vlash.core.action_space import ActionSpace
+from vlash.policies.base import ChunkPolicy, Observation, RTCGuidance
+from vlash.runtime.errors import InferenceTimeoutError, WorkerDiedError
+
+PolicyFactory = Callable[[], ChunkPolicy]
+"""A picklable zero-argument callable that builds the policy (for process workers)."""
+
+
+@dataclass(frozen=True)
+class PolicySpec:
+    horizon: int
+    action_space: ActionSpace
+    supports_rtc: bool
+
+    @classmethod
+    def of(cls, policy: ChunkPolicy) -> PolicySpec:
+        return cls(int(policy.horizon), policy.action_space, bool(policy.supports_rtc))
+
+
+@dataclass(frozen=True)
+class InferenceRequest:
+    request_id: int
+    tick: int
+    observation: Observation
+    rtc: RTCGuidance | None = None
+
+
+@dataclass(frozen=True)
+class InferenceResult:
+    request_id: int
+    chunk: np.ndarray | None
+    error: str | None
+    started_s: float
+    """perf_counter() when the policy call started (same clock in every process on Linux)."""
+    finished_s: float
+
+    @property
+    def compute_s(self) -> float:
+        return self.finished_s - self.started_s
+
+
+def _run_policy(policy: ChunkPolicy, req: InferenceRequest) -> InferenceResult:
+    t0 = time.perf_counter()
+    try:
+        chunk = np.asarray(policy.infer(req.observation, req.rtc))
+        return InferenceResult(req.request_id, chunk, None, t0, time.perf_counter())
+    except Exception:
+        return InferenceResult(req.request_id, None, traceback.format_exc(), t0, time.perf_counter())
+
+
+class SimulatedDelayWorker:
+    """Runs the policy at submit time and releases the result exactly `delay_steps` ticks later.
+
+    This is the simulated clock's notion of latency: deterministic, independent of how long
+    the computation really took, and batched over however many envs the robot has.
+    """
+
+    kind = "sim"
+
+    def __init__(self, policy: ChunkPolicy, delay_steps: int):
+        if delay_steps < 0:
+            raise ValueError(f"delay_steps must be >= 0, got {delay_steps}")
+        self.policy = policy
+        self.delay_steps = int(delay_steps)
+        self.spec = PolicySpec.of(policy)
+        self._pending: list[tuple[int, InferenceResult]] = []
+
+    def submit(self, req: InferenceRequest) -> None:
+        self._pending.append((req.tick + self.delay_steps, _run_policy(self.policy, req)))
+
+    def poll(self, tick: int) -> list[InferenceResult]:
+        ready = [r for t, r in self._pending if t <= tick]
+        self._pending = [(t, r) for t, r in self._pending if t > tick]
+        return ready
+
+    def close(self) -> None:
+        self._pending.clear()
+
+
+class ThreadWorker:
+    """A background thread. Cheap to start; shares the GIL with the control loop, so a
+    policy that holds the GIL (pure-Python work) adds control jitter; torch ops release it."""
+
+    kind = "thread"
+
+    def __init__(self, policy: ChunkPolicy):
+        self.spec = PolicySpec.of(policy)
+        self._policy = policy
+        self._requests: queue.Queue[InferenceRequest | None] = queue.Queue()
+        self._results: queue.Queue[InferenceResult] = queue.Queue()
+        self._thread = threading.Thread(target=self._loop, name="vlash-inference", daemon=True)
+        self._thread.start()
+
+    def _loop(self) -> None:
+        while (req := self._requests.get()) is not None:
+            self._results.put(_run_policy(self._policy, req))
+
+    def submit(self, req: InferenceRequest) -> None:
+        if not self._thread.is_alive():
+            raise WorkerDiedError("the inference thread is not running")
+        self._requests.put(req)
+
+    def poll(self, tick: int) -> list[InferenceResult]:
+        out = []
+        while True:
+            try:
+                out.append(self._results.get_nowait())
+            except queue.Empty:
+                return out
+
+    def close(self, timeout_s: float = 2.0) -> None:
+        self._requests.put(None)
+        # A policy stuck in a native call cannot be interrupted; the thread is a daemon, so
+        # it never keeps the interpreter alive.
+        self._thread.join(timeout_s)
+
+
+def _process_main(factory: PolicyFactory, requests, results, num_threads: int | None) -> None:
+    if num_threads is not None:
+        try:
+            import torch
+
+            torch.set_num_threads(num_threads)
+        except ImportError:
+            pass
+    try:
+        policy = factory()
+        results.put(("ready", PolicySpec.of(policy)))
+    except BaseException:
+        results.put(("failed", traceback.format_exc()))
+        return
+    while (req := requests.get()) is not None:
+        results.put(("result", _run_policy(policy, req)))
+
+
+class ProcessWorker:
+    """A child process (spawned, so CPU inference cannot starve the control loop of the GIL).
+
+    The policy is built in the child from a picklable factory; its spec comes back first.
+    Data crosses a local pipe only (never a network socket).
+    """
+
+    kind = "process"
+
+    def __init__(
+        self,
+        factory: PolicyFactory,
+        *,
+        num_threads: int | None = 1,
+        start_timeout_s: float = 120.0,
+    ):
+        ctx = mp.get_context("spawn")
+        self._requests = ctx.Queue()
+        self._results = ctx.Queue()
+        self._proc = ctx.Process(
+            target=_process_main,
+            args=(factory, self._requests, self._results, num_threads),
+            name="vlash-inference",
+            daemon=True,
+        )
+        self._proc.start()
+        self.spec: PolicySpec = self._wait_ready(start_timeout_s)
+
+    def _wait_ready(self, timeout_s: float) -> PolicySpec:
+        deadline = time.monotonic() + timeout_s
+        while time.monotonic() < deadline:
+            try:
+                tag, payload = self._results.get(timeout=0.1)
+            except queue.Empty:
+                if not self._proc.is_alive():
+                    self.close()
+                    raise WorkerDiedError(
+                        f"inference process exited with code {self._proc.exitcode} while starting"
+                    ) from None
+                continue
+            if tag == "ready":
+                return payload
+            self.close()
+            raise WorkerDiedError(f"building the policy in the inference process failed:\n{payload}")
+        self.close()
+        raise InferenceTimeoutError(f"inference process not ready after {timeout_s:.0f} s")
+
+    @property
+    def pid(self) -> int | None:
+        return self._proc.pid
+
+    def submit(self, req: InferenceRequest) -> None:
+        self._check_alive()
+        self._requests.put(req)
+
+    def _check_alive(self) -> None:
+        if not self._proc.is_alive():
+            raise WorkerDiedError(f"inference process died (exit code {self._proc.exitcode})")
+
+    def poll(self, tick: int) -> list[InferenceResult]:
+        out = []
+        while True:
+            try:
+                _, res = self._results.get_nowait()
+                out.append(res)
+            except queue.Empty:
+                break
+        if not out:
+            self._check_alive()
+        return out
+
+    def close(self, timeout_s: float = 2.0) -> None:
+        if self._proc.is_alive():
+            try:
+                self._requests.put(None)
+            except (ValueError, OSError):
+                pass
+            self._proc.join(timeout_s)
+        if self._proc.is_alive():
+            self._proc.terminate()
+            self._proc.join(1.0)
+        if self._proc.is_alive():
+            self._proc.kill()
+            self._proc.join(1.0)
+        for q in (self._requests, self._results):
+            q.cancel_join_thread()
+            q.close()
+
+
+Worker = SimulatedDelayWorker | ThreadWorker | ProcessWorker
+
+
+def make_worker(kind: str, policy: Any, *, delay_steps: int = 0, **kw) -> Worker:
+    """kind: 'sim' (policy instance, simulated delay), 'thread' (instance), 'process' (factory)."""
+    if kind == "sim":
+        return SimulatedDelayWorker(policy, delay_steps)
+    if kind == "thread":
+        return ThreadWorker(policy)
+    if kind == "process":
+        return ProcessWorker(policy, **kw)
+    raise ValueError(f"unknown worker kind {kind!r}; valid: 'sim', 'thread', 'process'")

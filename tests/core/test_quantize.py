@@ -1,0 +1,70 @@
+import numpy as np
+import pytest
+
+from vlash.core.action_space import ActionSpace
+from vlash.core.quantize import num_macro_actions, quantize
+
+
+def test_integer_q_delta_sums_groups():
+    chunk = np.arange(12, dtype=float).reshape(1, 6, 2)
+    out = quantize(chunk, 3, ActionSpace.delta(2))
+    np.testing.assert_allclose(out, [[chunk[0, :3].sum(0), chunk[0, 3:].sum(0)]])
+
+
+def test_integer_q_absolute_takes_group_endpoint():
+    chunk = np.arange(12, dtype=float).reshape(1, 6, 2)
+    out = quantize(chunk, 2, ActionSpace.absolute(2))
+    np.testing.assert_allclose(out[0], chunk[0, [1, 3, 5]])
+
+
+def test_partial_last_group():
+    chunk = np.ones((1, 7, 1))
+    assert num_macro_actions(7, 3) == 3
+    np.testing.assert_allclose(quantize(chunk, 3, ActionSpace.delta(1))[0, :, 0], [3, 3, 1])
+
+
+def test_q_one_is_identity():
+    chunk = np.random.default_rng(0).normal(size=(2, 5, 3))
+    np.testing.assert_array_equal(quantize(chunk, 1, ActionSpace.delta(3)), chunk)
+
+
+@pytest.mark.parametrize("q", [1.5, 2.0, 2.5, 3.0, 1.25, 7.9])
+def test_delta_end_state_preserved(q):
+    rng = np.random.default_rng(1)
+    chunk = rng.normal(size=(4, 16, 3))
+    out = quantize(chunk, q, ActionSpace.delta(3))
+    assert out.shape[1] == num_macro_actions(16, q)
+    np.testing.assert_allclose(out.sum(axis=1), chunk.sum(axis=1), atol=1e-12)
+
+
+def test_fractional_q_delta_interpolates_cumulative_path():
+    # constant velocity 1: macro-actions of q=1.5 each move 1.5 except the last partial one
+    chunk = np.ones((1, 4, 1))
+    out = quantize(chunk, 1.5, ActionSpace.delta(1))[0, :, 0]
+    np.testing.assert_allclose(out, [1.5, 1.5, 1.0])
+
+
+def test_fractional_q_absolute_interpolates_positions():
+    # positions after each action: 1, 2, 3, 4 -> sampled at tau = 1.5, 3, 4
+    chunk = np.arange(1, 5, dtype=float).reshape(1, 4, 1)
+    out = quantize(chunk, 1.5, ActionSpace.absolute(1))[0, :, 0]
+    np.testing.assert_allclose(out, [1.5, 3.0, 4.0])
+
+
+def test_gripper_dim_is_never_summed_nor_interpolated():
+    space = ActionSpace.delta(2, discrete=(1,))
+    chunk = np.array([[[0.1, -1.0], [0.1, -1.0], [0.1, 1.0], [0.1, 1.0]]])
+    out = quantize(chunk, 2, space)
+    np.testing.assert_allclose(out[0, :, 0], [0.2, 0.2])
+    np.testing.assert_allclose(out[0, :, 1], [-1.0, 1.0])
+    frac = quantize(chunk, 1.5, space)
+    assert set(np.unique(frac[0, :, 1])) <= {-1.0, 1.0}
+
+
+def test_bad_q_and_shapes():
+    with pytest.raises(ValueError, match=">= 1"):
+        quantize(np.zeros((1, 4, 1)), 0.5, ActionSpace.delta(1))
+    with pytest.raises(ValueError, match=">= 1"):
+        quantize(np.zeros((1, 4, 1)), float("nan"), ActionSpace.delta(1))
+    with pytest.raises(ValueError, match="chunk must be"):
+        quantize(np.zeros((1, 4, 2)), 2, ActionSpace.delta(1))
