@@ -77,7 +77,9 @@ def test_user_function_estimator_is_called_and_checked():
     nan = FunctionRollForward(lambda s, p, o: np.full((1, 2), np.nan))
     with pytest.raises(ValueError, match="non-finite"):
         nan(np.zeros((1, 2)), np.ones((1, 1, 2)), {})
-    assert np.allclose(ActionRollForward(ActionSpace.delta(2))(np.zeros((1, 2)), np.ones((1, 2, 2))), 2)
+    assert np.allclose(
+        ActionRollForward(ActionSpace.delta(2))(np.zeros((1, 2)), np.ones((1, 2, 2))), 2
+    )
 
 
 def test_action_space_validation():
@@ -94,4 +96,6 @@ def test_hold_action():
     np.testing.assert_array_equal(d.hold_action(np.ones((2, 2)), None), np.zeros((2, 2)))
     a = ActionSpace.absolute(2)
     np.testing.assert_array_equal(a.hold_action(np.full((1, 2), 3.0), None), [[3.0, 3.0]])
-    np.testing.assert_array_equal(a.hold_action(np.full((1, 2), 3.0), np.array([[1.0, 2.0]])), [[1, 2]])
+    np.testing.assert_array_equal(
+        a.hold_action(np.full((1, 2), 3.0), np.array([[1.0, 2.0]])), [[1, 2]]
+    )

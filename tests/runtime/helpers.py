@@ -107,3 +107,10 @@ class BadPolicy(EchoPolicy):
             if self.what == "hang":
                 time.sleep(60)
         return chunk
+
+
+class FailingFactory:
+    """A picklable factory whose policy cannot be built (e.g. missing weights)."""
+
+    def __call__(self):
+        raise FileNotFoundError("no weights at /nowhere")

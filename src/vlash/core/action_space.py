@@ -7,6 +7,7 @@ one object, so a gripper that is commanded absolutely next to delta joints is de
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import cached_property
 from typing import Literal
 
 import numpy as np
@@ -42,7 +43,9 @@ class ActionSpace:
             )
         for j, src in enumerate(self.state_source):
             if src is not None and not 0 <= src < self.action_dim:
-                raise ValueError(f"state dim {j} maps to action dim {src}, outside [0, {self.action_dim})")
+                raise ValueError(
+                    f"state dim {j} maps to action dim {src}, outside [0, {self.action_dim})"
+                )
 
     @property
     def action_dim(self) -> int:
@@ -50,7 +53,12 @@ class ActionSpace:
 
     @classmethod
     def uniform(
-        cls, kind: DimKind, dim: int, *, state_dim: int | None = None, discrete: tuple[int, ...] = ()
+        cls,
+        kind: DimKind,
+        dim: int,
+        *,
+        state_dim: int | None = None,
+        discrete: tuple[int, ...] = (),
     ) -> ActionSpace:
         """Identity state<->action map (state dim i driven by action dim i); `discrete` dims override."""
         state_dim = dim if state_dim is None else state_dim
@@ -69,6 +77,22 @@ class ActionSpace:
     @property
     def delta_mask(self) -> np.ndarray:
         return np.array([k == "delta" for k in self.kinds], dtype=bool)
+
+    @cached_property
+    def rollforward_index(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """(state dims driven by delta actions, their action dims, state dims driven by
+        absolute/discrete actions, their action dims): index arrays for a vectorized roll."""
+        pairs = [(j, src) for j, src in enumerate(self.state_source) if src is not None]
+        delta = [(j, s) for j, s in pairs if self.kinds[s] == "delta"]
+        absolute = [(j, s) for j, s in pairs if self.kinds[s] != "delta"]
+
+        def split(ps):
+            return (
+                np.array([j for j, _ in ps], dtype=int),
+                np.array([s for _, s in ps], dtype=int),
+            )
+
+        return (*split(delta), *split(absolute))
 
     @property
     def is_delta(self) -> bool:

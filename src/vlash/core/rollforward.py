@@ -28,7 +28,9 @@ def rollforward(state: np.ndarray, pending: np.ndarray, space: ActionSpace) -> n
     state = np.asarray(state, dtype=np.float64)
     pending = np.asarray(pending, dtype=np.float64)
     if state.shape[-1] != space.state_dim:
-        raise ValueError(f"state has {state.shape[-1]} dims, the action space expects {space.state_dim}")
+        raise ValueError(
+            f"state has {state.shape[-1]} dims, the action space expects {space.state_dim}"
+        )
     if pending.ndim < 2 or pending.shape[-1] != space.action_dim:
         raise ValueError(
             f"pending actions must be [..., n, {space.action_dim}], got shape {pending.shape}"
@@ -36,13 +38,9 @@ def rollforward(state: np.ndarray, pending: np.ndarray, space: ActionSpace) -> n
     out = state.copy()
     if pending.shape[-2] == 0:
         return out
-    for j, src in enumerate(space.state_source):
-        if src is None:
-            continue
-        if space.kinds[src] == "delta":
-            out[..., j] = state[..., j] + pending[..., :, src].sum(axis=-1)
-        else:
-            out[..., j] = pending[..., -1, src]
+    d_state, d_src, a_state, a_src = space.rollforward_index
+    out[..., d_state] = state[..., d_state] + pending[..., :, d_src].sum(axis=-2)
+    out[..., a_state] = pending[..., -1, a_src]
     return out
 
 

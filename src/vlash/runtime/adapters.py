@@ -96,17 +96,22 @@ class LeRobotRobot:
     action feature drives the observation feature of the same name.
     """
 
-    def __init__(self, robot: Any, *, task: str | None = None, action_space: ActionSpace | None = None):
+    def __init__(
+        self, robot: Any, *, task: str | None = None, action_space: ActionSpace | None = None
+    ):
         self.robot = robot
         obs_ft = dict(robot.observation_features)
         self.state_keys = [k for k, v in obs_ft.items() if v is float]
         self.camera_keys = [k for k, v in obs_ft.items() if isinstance(v, tuple) and len(v) == 3]
         self.action_keys = list(robot.action_features)
         if not self.state_keys:
-            raise ValueError("the LeRobot robot exposes no float observation features (robot state)")
+            raise ValueError(
+                "the LeRobot robot exposes no float observation features (robot state)"
+            )
         if action_space is None:
             src = tuple(
-                self.action_keys.index(k) if k in self.action_keys else None for k in self.state_keys
+                self.action_keys.index(k) if k in self.action_keys else None
+                for k in self.state_keys
             )
             action_space = ActionSpace(
                 kinds=("absolute",) * len(self.action_keys),

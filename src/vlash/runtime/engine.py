@@ -31,7 +31,15 @@ from vlash.runtime.errors import (
     InferenceTimeoutError,
     ObservationError,
 )
-from vlash.runtime.modes import MODES, TRIGGERS, PlacedChunk, Schedule, SchedulerView, make_mode
+from vlash.runtime.modes import (
+    MODES,
+    TRIGGERS,
+    Conditioning,
+    PlacedChunk,
+    Schedule,
+    SchedulerView,
+    make_mode,
+)
 from vlash.runtime.robot import Episodic, Eventful, Robot
 from vlash.runtime.timeline import InferenceRecord, Timeline
 from vlash.runtime.workers import InferenceRequest, InferenceResult, SimulatedDelayWorker, Worker
@@ -140,12 +148,15 @@ class Engine:
             trigger=config.trigger,
         )
         sim_delay = getattr(worker, "delay_steps", None)
-        if sim_delay is not None and config.mode in ("naive", "rtc"):
-            if config.execution_horizon + sim_delay > self.horizon:
-                raise ValueError(
-                    f"mode {config.mode} executes chunk indices Δ..Δ+K-1: needs K + Δ <= H, got "
-                    f"K={config.execution_horizon}, Δ={sim_delay}, H={self.horizon}"
-                )
+        if (
+            sim_delay is not None
+            and config.mode in ("naive", "rtc")
+            and config.execution_horizon + sim_delay > self.horizon
+        ):
+            raise ValueError(
+                f"mode {config.mode} executes chunk indices Δ..Δ+K-1: needs K + Δ <= H, got "
+                f"K={config.execution_horizon}, Δ={sim_delay}, H={self.horizon}"
+            )
         self.estimator = estimator or ActionRollForward(space)
 
     # ---------------------------------------------------------------------------------
@@ -168,7 +179,9 @@ class Engine:
         state = np.asarray(obs[features.STATE], dtype=np.float64)
         want = (self.robot.num_envs, self.space.state_dim)
         if state.shape != want:
-            raise ObservationError(f"robot state at tick {tick} has shape {state.shape}, expected {want}")
+            raise ObservationError(
+                f"robot state at tick {tick} has shape {state.shape}, expected {want}"
+            )
         if not np.isfinite(state).all():
             raise ObservationError(f"robot state at tick {tick} contains NaN/inf")
         return state
@@ -187,8 +200,20 @@ class Engine:
             raise ChunkError(f"inference {res.request_id} returned a chunk with NaN/inf")
         return quantize(chunk, self.config.quantization, self.space)
 
+    def prepare_request(
+        self, view: SchedulerView, state: np.ndarray, obs: dict
+    ) -> tuple[Conditioning, dict]:
+        """The mode's conditioning and the observation handed to the policy (the state
+        replaced by the one the mode chose). This is all VLASH adds to an inference call."""
+        cond = self.mode.condition(view, state, self.estimator, obs)
+        policy_obs = dict(obs)
+        policy_obs[features.STATE] = cond.state.astype(np.float32)
+        return cond, policy_obs
+
     # ---------------------------------------------------------------------------------
-    def run(self, max_ticks: int, *, events: Iterable[int] = (), seed: int | None = None) -> Timeline:
+    def run(
+        self, max_ticks: int, *, events: Iterable[int] = (), seed: int | None = None
+    ) -> Timeline:
         """Run up to `max_ticks` ticks (fewer if every env is done or the run stops)."""
         cfg = self.config
         events = sorted(set(int(e) for e in events))
@@ -263,11 +288,9 @@ class Engine:
                     delay_estimate=self._delay_estimate(measured),
                 )
                 if self.mode.should_start(view):
-                    cond = self.mode.condition(view, state, self.estimator, obs)
+                    cond, policy_obs = self.prepare_request(view, state, obs)
                     if cond.handover_tick is not None:
                         schedule.truncate(cond.handover_tick)
-                    policy_obs = dict(obs)
-                    policy_obs[features.STATE] = cond.state.astype(np.float32)
                     rec = InferenceRecord(
                         request_id=next_id,
                         start_tick=tick,
@@ -278,7 +301,9 @@ class Engine:
                         delay_estimate=view.delay_estimate,
                     )
                     timeline.inferences.append(rec)
-                    in_flight = _InFlight(next_id, tick, time.perf_counter(), cond.handover_tick, rec)
+                    in_flight = _InFlight(
+                        next_id, tick, time.perf_counter(), cond.handover_tick, rec
+                    )
                     self.worker.submit(InferenceRequest(next_id, tick, policy_obs, cond.rtc))
                     next_id += 1
                     last_start = tick

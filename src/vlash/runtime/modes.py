@@ -77,16 +77,23 @@ class Schedule:
         None when nothing is scheduled at all."""
         if not self.chunks:
             return None
-        out = []
-        for t in range(tick, tick + n):
+        parts, t = [], tick
+        while t < tick + n:
             hit = self.action_at(t)
             if hit is None:
                 break
-            out.append(hit[0].actions[:, hit[1]])
-        ref = self.chunks[-1].actions
-        if not out:
+            chunk, i = hit
+            # run of this chunk until its end, the next chunk's start, or n actions
+            nxt = min(
+                (c.start_tick for c in self.chunks if c.start_tick > t), default=chunk.end_tick
+            )
+            m = min(tick + n, chunk.end_tick, nxt) - t
+            parts.append(chunk.actions[:, i : i + m])
+            t += m
+        if not parts:
+            ref = self.chunks[-1].actions
             return np.zeros(ref.shape[:1] + (0,) + ref.shape[2:], dtype=ref.dtype)
-        return np.stack(out, axis=1)
+        return parts[0] if len(parts) == 1 else np.concatenate(parts, axis=1)
 
     def truncate(self, tick: int) -> None:
         """Nothing already placed executes at or after `tick` (a hand-over is planned there)."""
@@ -142,11 +149,15 @@ class Mode:
         return v.tick - v.last_start_tick >= self.execution_horizon
 
     # WHICH ----------------------------------------------------------------------------
-    def condition(self, v: SchedulerView, state: np.ndarray, estimator, observation) -> Conditioning:
+    def condition(
+        self, v: SchedulerView, state: np.ndarray, estimator, observation
+    ) -> Conditioning:
         return Conditioning(state=state, handover_tick=None, pending=0)
 
     # WHERE ----------------------------------------------------------------------------
-    def place(self, request_tick: int, arrival_tick: int, handover_tick: int | None) -> tuple[int, int]:
+    def place(
+        self, request_tick: int, arrival_tick: int, handover_tick: int | None
+    ) -> tuple[int, int]:
         """(start_tick, end_tick) of a chunk requested at request_tick that arrived now.
         Async default: the chunk was planned for ticks from the request on, so the first
         (arrival - request) actions are in the past and are skipped."""

@@ -8,6 +8,7 @@ control loop for longer than a queue operation.
 
 from __future__ import annotations
 
+import contextlib
 import multiprocessing as mp
 import queue
 import threading
@@ -66,7 +67,9 @@ def _run_policy(policy: ChunkPolicy, req: InferenceRequest) -> InferenceResult:
         chunk = np.asarray(policy.infer(req.observation, req.rtc))
         return InferenceResult(req.request_id, chunk, None, t0, time.perf_counter())
     except Exception:
-        return InferenceResult(req.request_id, None, traceback.format_exc(), t0, time.perf_counter())
+        return InferenceResult(
+            req.request_id, None, traceback.format_exc(), t0, time.perf_counter()
+        )
 
 
 class SimulatedDelayWorker:
@@ -197,7 +200,9 @@ class ProcessWorker:
             if tag == "ready":
                 return payload
             self.close()
-            raise WorkerDiedError(f"building the policy in the inference process failed:\n{payload}")
+            raise WorkerDiedError(
+                f"building the policy in the inference process failed:\n{payload}"
+            )
         self.close()
         raise InferenceTimeoutError(f"inference process not ready after {timeout_s:.0f} s")
 
@@ -227,10 +232,8 @@ class ProcessWorker:
 
     def close(self, timeout_s: float = 2.0) -> None:
         if self._proc.is_alive():
-            try:
+            with contextlib.suppress(ValueError, OSError):
                 self._requests.put(None)
-            except (ValueError, OSError):
-                pass
             self._proc.join(timeout_s)
         if self._proc.is_alive():
             self._proc.terminate()

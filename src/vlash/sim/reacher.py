@@ -41,7 +41,9 @@ class JointReacher:
     def __init__(self, num_envs: int = 1, config: ReacherConfig | None = None, seed: int = 0):
         self.cfg = config or ReacherConfig()
         if self.cfg.action_kind not in ("absolute", "delta"):
-            raise ValueError(f"action_kind must be 'absolute' or 'delta', got {self.cfg.action_kind!r}")
+            raise ValueError(
+                f"action_kind must be 'absolute' or 'delta', got {self.cfg.action_kind!r}"
+            )
         self._num_envs = num_envs
         self._space = ActionSpace.uniform(self.cfg.action_kind, self.cfg.num_joints)
         self._rng = np.random.default_rng(seed)

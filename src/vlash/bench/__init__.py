@@ -1,0 +1,1 @@
+"""Benchmarks: CLI commands that print a table and write JSON (`--json FILE`)."""

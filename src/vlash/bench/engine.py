@@ -1,0 +1,260 @@
+"""`vlash bench engine`: what the runtime costs.
+
+1. vlash_overhead_ratio: time of a VLASH inference call (mode conditioning with the
+   roll-forward over the pending actions + the policy call) over a Sync call (conditioning
+   on the current state + the same policy call), interleaved in one run. Target <= 1.01.
+2. jitter_p99_ms: control-period jitter at 50 Hz while a ~20 ms CPU policy infers back to
+   back on a thread worker and on a process worker. Target (process) <= 2.0 ms.
+"""
+
+from __future__ import annotations
+
+import argparse
+import statistics
+import time
+from dataclasses import dataclass
+
+import numpy as np
+
+from vlash.core import features
+from vlash.core.action_space import ActionSpace
+from vlash.report import machine, table, write_json
+
+
+@dataclass(frozen=True)
+class MatmulPolicy:
+    """A compute-bound stand-in for a VLA forward pass: `layers` dense layers over `tokens`
+    tokens of width `width`, then a linear head to an [H, A] chunk. Picklable factory."""
+
+    layers: int = 4
+    tokens: int = 256
+    width: int = 512
+    chunk_size: int = 50
+    dim: int = 6
+
+    @property
+    def horizon(self) -> int:
+        return self.chunk_size
+
+    @property
+    def action_space(self) -> ActionSpace:
+        return ActionSpace.delta(self.dim)
+
+    @property
+    def supports_rtc(self) -> bool:
+        return False
+
+    def __call__(self) -> MatmulPolicy:
+        return self
+
+    def _weights(self):
+        import torch
+
+        if not hasattr(self, "_w"):
+            g = torch.Generator().manual_seed(0)
+            w = [
+                torch.randn(self.width, self.width, generator=g) / self.width**0.5
+                for _ in range(self.layers)
+            ]
+            head = torch.randn(self.width, self.chunk_size * self.dim, generator=g) * 1e-3
+            object.__setattr__(self, "_w", (w, head))
+        return self._w
+
+    def infer(self, observation, rtc=None) -> np.ndarray:
+        import torch
+
+        w, head = self._weights()
+        state = torch.as_tensor(np.asarray(observation[features.STATE]), dtype=torch.float32)
+        b = state.shape[0]
+        with torch.inference_mode():
+            x = torch.ones(b, self.tokens, self.width) * state.mean()
+            for layer in w:
+                x = torch.tanh(x @ layer)
+            out = x.mean(dim=1) @ head
+        return out.reshape(b, self.chunk_size, self.dim).double().numpy()
+
+
+def calibrate(target_ms: float, *, tokens: int = 256, width: int = 512) -> MatmulPolicy:
+    """Pick the layer count that makes one call take ~target_ms on this CPU (1 thread)."""
+    probe = MatmulPolicy(layers=2, tokens=tokens, width=width)
+    obs = {features.STATE: np.zeros((1, probe.dim))}
+    probe.infer(obs)
+    times = []
+    for _ in range(5):
+        t0 = time.perf_counter()
+        probe.infer(obs)
+        times.append(time.perf_counter() - t0)
+    per_layer_ms = statistics.median(times) * 1e3 / 2
+    return MatmulPolicy(layers=max(1, round(target_ms / per_layer_ms)), tokens=tokens, width=width)
+
+
+def measure_overhead(policy: MatmulPolicy, repeats: int, pending: int = 4) -> dict:
+    """Interleave Sync and VLASH inference calls through the engine's own request path."""
+    from vlash.runtime.engine import Engine, EngineConfig
+    from vlash.runtime.modes import PlacedChunk, Schedule, SchedulerView
+    from vlash.runtime.workers import SimulatedDelayWorker
+
+    class _Robot:
+        num_envs = 1
+        action_space = policy.action_space
+
+    rng = np.random.default_rng(0)
+    state = rng.normal(size=(1, policy.dim))
+    obs = {features.STATE: state, "observation.images.top": np.zeros((1, 224, 224, 3), np.uint8)}
+    engines = {
+        m: Engine(
+            _Robot(),
+            SimulatedDelayWorker(policy, pending),
+            EngineConfig(mode=m, execution_horizon=10),
+        )
+        for m in ("sync", "vlash")
+    }
+    schedule = Schedule()
+    schedule.place(
+        PlacedChunk(0, rng.normal(size=(1, policy.chunk_size, policy.dim)), 0, policy.chunk_size), 0
+    )
+    view = SchedulerView(
+        tick=10, schedule=schedule, in_flight=False, last_start_tick=0, delay_estimate=pending
+    )
+
+    def call(engine) -> tuple[float, float]:
+        t0 = time.perf_counter()
+        cond, policy_obs = engine.prepare_request(view, state, obs)
+        t1 = time.perf_counter()
+        policy.infer(policy_obs, cond.rtc)
+        return time.perf_counter() - t0, t1 - t0
+
+    for e in engines.values():  # warm-up
+        call(e)
+    total = {"sync": [], "vlash": []}
+    prep = {"sync": [], "vlash": []}
+    for i in range(repeats):
+        order = ("sync", "vlash") if i % 2 == 0 else ("vlash", "sync")
+        for m in order:
+            t, p = call(engines[m])
+            total[m].append(t)
+            prep[m].append(p)
+    assert engines["vlash"].prepare_request(view, state, obs)[0].pending == pending
+    med = {m: statistics.median(v) for m, v in total.items()}
+    return {
+        "sync_call_ms": med["sync"] * 1e3,
+        "vlash_call_ms": med["vlash"] * 1e3,
+        "vlash_overhead_ratio": med["vlash"] / med["sync"],
+        "sync_prepare_us": statistics.median(prep["sync"]) * 1e6,
+        "vlash_prepare_us": statistics.median(prep["vlash"]) * 1e6,
+        "repeats": repeats,
+    }
+
+
+def measure_jitter(policy: MatmulPolicy, worker_kind: str, seconds: float, fps: float) -> dict:
+    from vlash.runtime.clock import WallClock
+    from vlash.runtime.engine import Engine, EngineConfig
+    from vlash.runtime.workers import ProcessWorker, ThreadWorker
+    from vlash.sim.reacher import JointReacher, ReacherConfig
+
+    robot = JointReacher(1, ReacherConfig(num_joints=policy.dim, action_kind="delta"))
+    worker = (
+        ProcessWorker(policy, num_threads=1) if worker_kind == "process" else ThreadWorker(policy)
+    )
+    cfg = EngineConfig(
+        mode="vlash", execution_horizon=10, trigger="back_to_back", record_states=False
+    )
+    tl = Engine(robot, worker, cfg, WallClock(fps)).run(int(seconds * fps))
+    m = tl.metrics()
+    return {
+        "worker": worker_kind,
+        "ticks": m["ticks"],
+        "inferences": m["inferences"],
+        "compute_ms_mean": m["compute_ms_mean"],
+        "jitter_p50_ms": m["jitter_p50_ms"],
+        "jitter_p99_ms": m["jitter_p99_ms"],
+        "overruns": m["overruns"],
+        "stall_ticks": m["stall_ticks"],
+    }
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(prog="vlash bench engine", description=__doc__.split("\n\n")[0])
+    ap.add_argument("--json", default=None, help="write results here")
+    ap.add_argument("--fps", type=float, default=50.0)
+    ap.add_argument("--inference-ms", type=float, default=20.0)
+    ap.add_argument("--seconds", type=float, default=10.0, help="per worker, for jitter")
+    ap.add_argument("--repeats", type=int, default=100, help="interleaved calls per mode")
+    ap.add_argument("--quick", action="store_true", help="3 s per worker, 30 repeats")
+    args = ap.parse_args(argv)
+    if args.quick:
+        args.seconds, args.repeats = 3.0, 30
+
+    import torch
+    from tqdm import tqdm
+
+    torch.set_num_threads(1)
+    policy = calibrate(args.inference_ms)
+    steps = tqdm(total=3, desc="bench engine", unit="part")
+    overhead = measure_overhead(policy, args.repeats)
+    steps.update()
+    jitter = {}
+    for kind in ("thread", "process"):
+        jitter[kind] = measure_jitter(policy, kind, args.seconds, args.fps)
+        steps.update()
+    steps.close()
+
+    print(
+        f"\npolicy: {policy.layers} layers x {policy.tokens} tokens x {policy.width} wide (target {args.inference_ms:g} ms, 1 thread)"
+    )
+    print(
+        table(
+            [
+                {
+                    "mode": "sync",
+                    "call_ms": overhead["sync_call_ms"],
+                    "prep_us": overhead["sync_prepare_us"],
+                },
+                {
+                    "mode": "vlash",
+                    "call_ms": overhead["vlash_call_ms"],
+                    "prep_us": overhead["vlash_prepare_us"],
+                },
+            ],
+            [
+                ("mode", "mode"),
+                ("call_ms", "inference call ms (median)"),
+                ("prep_us", "conditioning µs"),
+            ],
+        )
+    )
+    ratio = overhead["vlash_overhead_ratio"]
+    print(
+        f"vlash_overhead_ratio = {ratio:.4f}  (target <= 1.01: {'met' if ratio <= 1.01 else 'MISSED'})\n"
+    )
+    print(
+        table(
+            list(jitter.values()),
+            [
+                ("worker", "worker"),
+                ("compute_ms_mean", "inference ms"),
+                ("inferences", "inferences"),
+                ("jitter_p50_ms", "jitter p50 ms"),
+                ("jitter_p99_ms", "jitter p99 ms"),
+                ("overruns", "overruns"),
+            ],
+        )
+    )
+    p99 = jitter["process"]["jitter_p99_ms"]
+    print(
+        f"jitter_p99_ms (process) = {p99:.3f}  (target <= 2.0: {'met' if p99 <= 2.0 else 'MISSED'})"
+    )
+    payload = {
+        "benchmark": "engine",
+        "machine": machine(),
+        "fps": args.fps,
+        "policy": policy.__dict__ | {"target_ms": args.inference_ms},
+        "vlash_overhead_ratio": ratio,
+        "overhead": overhead,
+        "jitter_p99_ms": {k: v["jitter_p99_ms"] for k, v in jitter.items()},
+        "jitter": jitter,
+        "targets": {"vlash_overhead_ratio": 1.01, "jitter_p99_ms_process": 2.0},
+        "met": {"vlash_overhead_ratio": ratio <= 1.01, "jitter_p99_ms_process": p99 <= 2.0},
+    }
+    write_json(args.json, payload)
+    return 0

@@ -1,0 +1,45 @@
+"""Real background inference under the wall clock (short runs: timing is noisy here)."""
+
+import numpy as np
+
+from vlash.runtime.clock import WallClock
+from vlash.runtime.engine import Engine, EngineConfig
+from vlash.runtime.workers import ProcessWorker, ThreadWorker
+from vlash.sim.reacher import JointReacher, TrackingPolicy
+
+from .helpers import CounterRobot, SleepyPolicy
+
+
+def test_thread_worker_measures_delay_and_vlash_adapts():
+    # 45 ms inference at 50 Hz: every inference lands >= 3 ticks after it started.
+    robot = CounterRobot()
+    eng = Engine(
+        robot,
+        ThreadWorker(SleepyPolicy(0.045)),
+        EngineConfig(mode="vlash", execution_horizon=4),
+        WallClock(fps=50),
+    )
+    tl = eng.run(40)
+    done = [r for r in tl.inferences if r.end_tick is not None]
+    assert len(done) >= 4
+    assert all(r.delay_ticks >= 3 for r in done)
+    assert all(r.compute_s >= 0.045 for r in done)
+    # the estimate used for the roll-forward follows the measurements
+    assert tl.inferences[-1].delay_estimate >= 3
+    assert all(r.pending == min(r.delay_estimate, 8) for r in tl.inferences[2:])
+    # no action ever came from past a chunk's end
+    assert all(0 <= i < 8 for i, r in zip(tl.indices, tl.stall_reasons, strict=True) if not r)
+    m = tl.metrics()
+    assert m["jitter_p99_ms"] is not None and m["latency_ms_mean"] >= 45
+
+
+def test_process_worker_runs_reacher_in_all_async_modes():
+    for mode in ("naive", "vlash", "rtc"):
+        robot = JointReacher(1, seed=0)
+        worker = ProcessWorker(TrackingPolicy(compute_s=0.03), num_threads=None)
+        tl = Engine(
+            robot, worker, EngineConfig(mode=mode, execution_horizon=3), WallClock(fps=50)
+        ).run(30)
+        assert not worker._proc.is_alive()
+        assert sum(1 for r in tl.inferences if r.status == "ok") >= 3
+        assert np.isfinite(robot.tracking_error())
