@@ -16,7 +16,7 @@ find_python() {
   # pyenv-managed interpreters (the .python-version file asks for 3.12)
   if command -v pyenv >/dev/null 2>&1; then
     for v in $(pyenv versions --bare 2>/dev/null | grep -E '^3\.(1[2-9])' | sort -rV); do
-      echo "$(pyenv root)/versions/$v/bin/python"
+        echo "$(pyenv root)/versions/$v/bin/python"
       return 0
     done
   fi
@@ -36,7 +36,7 @@ if ! "$py" -m uv --version >/dev/null 2>&1; then
 fi
 if "$py" -m uv --version >/dev/null 2>&1; then
   [ -x .venv/bin/python ] || "$py" -m uv venv --quiet --python "$py" .venv
-  VIRTUAL_ENV="$root/.venv" "$py" -m uv pip install --quiet -e '.[dev]'
+  "$py" -m uv pip install --quiet --python .venv/bin/python -e '.[dev]'
 else
   [ -x .venv/bin/python ] || "$py" -m venv .venv
   .venv/bin/python -m pip install --quiet --disable-pip-version-check -e '.[dev]'
