@@ -33,13 +33,14 @@ def test_thread_worker_measures_delay_and_vlash_adapts():
     assert m["jitter_p99_ms"] is not None and m["latency_ms_mean"] >= 45
 
 
-def test_process_worker_runs_reacher_in_all_async_modes():
-    for mode in ("naive", "vlash", "rtc"):
-        robot = JointReacher(1, seed=0)
-        worker = ProcessWorker(TrackingPolicy(compute_s=0.03), num_threads=None)
-        tl = Engine(
-            robot, worker, EngineConfig(mode=mode, execution_horizon=3), WallClock(fps=50)
-        ).run(30)
-        assert not worker._proc.is_alive()
-        assert sum(1 for r in tl.inferences if r.status == "ok") >= 3
-        assert np.isfinite(robot.tracking_error())
+def test_process_worker_runs_reacher_with_rtc_guidance():
+    # RTC sends the most across the pipe (observation + guidance); the other modes share the path.
+    robot = JointReacher(1, seed=0)
+    worker = ProcessWorker(TrackingPolicy(compute_s=0.03), num_threads=None)
+    cfg = EngineConfig(mode="rtc", execution_horizon=3)
+    tl = Engine(robot, worker, cfg, WallClock(fps=50)).run(40)
+    assert not worker._proc.is_alive()
+    ok = [r for r in tl.inferences if r.status == "ok"]
+    assert len(ok) >= 5
+    assert all(r.delay_ticks >= 2 for r in ok)  # 30 ms at 20 ms per tick
+    assert np.isfinite(robot.tracking_error())

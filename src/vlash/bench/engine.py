@@ -74,18 +74,25 @@ class MatmulPolicy:
         return out.reshape(b, self.chunk_size, self.dim).double().numpy()
 
 
-def calibrate(target_ms: float, *, tokens: int = 256, width: int = 512) -> MatmulPolicy:
-    """Pick the layer count that makes one call take ~target_ms on this CPU (1 thread)."""
-    probe = MatmulPolicy(layers=2, tokens=tokens, width=width)
-    obs = {features.STATE: np.zeros((1, probe.dim))}
-    probe.infer(obs)
+def median_call_ms(policy: MatmulPolicy, n: int = 7) -> float:
+    obs = {features.STATE: np.zeros((1, policy.dim))}
+    policy.infer(obs)
     times = []
-    for _ in range(5):
+    for _ in range(n):
         t0 = time.perf_counter()
-        probe.infer(obs)
+        policy.infer(obs)
         times.append(time.perf_counter() - t0)
-    per_layer_ms = statistics.median(times) * 1e3 / 2
-    return MatmulPolicy(layers=max(1, round(target_ms / per_layer_ms)), tokens=tokens, width=width)
+    return statistics.median(times) * 1e3
+
+
+def calibrate(target_ms: float, *, tokens: int = 256, width: int = 512) -> MatmulPolicy:
+    """Pick the layer count that makes one call take ~target_ms on this CPU (1 thread):
+    estimate from a 2-layer probe, then correct once from the real model's timing."""
+    per_layer = median_call_ms(MatmulPolicy(layers=2, tokens=tokens, width=width)) / 2
+    layers = max(1, round(target_ms / per_layer))
+    actual = median_call_ms(MatmulPolicy(layers=layers, tokens=tokens, width=width))
+    layers = max(1, round(layers * target_ms / actual))
+    return MatmulPolicy(layers=layers, tokens=tokens, width=width)
 
 
 def measure_overhead(policy: MatmulPolicy, repeats: int, pending: int = 4) -> dict:
@@ -146,23 +153,48 @@ def measure_overhead(policy: MatmulPolicy, repeats: int, pending: int = 4) -> di
     }
 
 
-def measure_jitter(policy: MatmulPolicy, worker_kind: str, seconds: float, fps: float) -> dict:
+def core_split() -> tuple[set[int] | None, set[int] | None]:
+    """(control-loop cores, inference cores): the last core for inference, the rest for
+    control; None, None when there is one core or affinity is unsupported."""
+    import os
+
+    if not hasattr(os, "sched_getaffinity"):
+        return None, None
+    cores = sorted(os.sched_getaffinity(0))
+    if len(cores) < 2:
+        return None, None
+    return set(cores[:-1]), {cores[-1]}
+
+
+def measure_jitter(
+    policy: MatmulPolicy, worker_kind: str, seconds: float, fps: float, pin: bool
+) -> dict:
+    import os
+
     from vlash.runtime.clock import WallClock
     from vlash.runtime.engine import Engine, EngineConfig
-    from vlash.runtime.workers import ProcessWorker, ThreadWorker
+    from vlash.runtime.workers import ProcessWorker, ThreadWorker, pin_current_thread
     from vlash.sim.reacher import JointReacher, ReacherConfig
 
-    robot = JointReacher(1, ReacherConfig(num_joints=policy.dim, action_kind="delta"))
-    worker = (
-        ProcessWorker(policy, num_threads=1) if worker_kind == "process" else ThreadWorker(policy)
-    )
-    cfg = EngineConfig(
-        mode="vlash", execution_horizon=10, trigger="back_to_back", record_states=False
-    )
-    tl = Engine(robot, worker, cfg, WallClock(fps)).run(int(seconds * fps))
+    control, inference = core_split() if pin else (None, None)
+    before = os.sched_getaffinity(0) if control else None
+    pin_current_thread(control)
+    try:
+        robot = JointReacher(1, ReacherConfig(num_joints=policy.dim, action_kind="delta"))
+        if worker_kind == "process":
+            worker = ProcessWorker(policy, num_threads=1, cpus=inference)
+        else:
+            worker = ThreadWorker(policy, cpus=inference)
+        cfg = EngineConfig(
+            mode="vlash", execution_horizon=10, trigger="back_to_back", record_states=False
+        )
+        tl = Engine(robot, worker, cfg, WallClock(fps)).run(int(seconds * fps))
+    finally:
+        pin_current_thread(before)
     m = tl.metrics()
     return {
         "worker": worker_kind,
+        "pinned": {"control": sorted(control), "inference": sorted(inference)} if control else None,
         "ticks": m["ticks"],
         "inferences": m["inferences"],
         "compute_ms_mean": m["compute_ms_mean"],
@@ -181,6 +213,9 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--seconds", type=float, default=10.0, help="per worker, for jitter")
     ap.add_argument("--repeats", type=int, default=100, help="interleaved calls per mode")
     ap.add_argument("--quick", action="store_true", help="3 s per worker, 30 repeats")
+    ap.add_argument(
+        "--no-pin", action="store_true", help="do not put inference and control on separate cores"
+    )
     args = ap.parse_args(argv)
     if args.quick:
         args.seconds, args.repeats = 3.0, 30
@@ -195,7 +230,7 @@ def main(argv: list[str] | None = None) -> int:
     steps.update()
     jitter = {}
     for kind in ("thread", "process"):
-        jitter[kind] = measure_jitter(policy, kind, args.seconds, args.fps)
+        jitter[kind] = measure_jitter(policy, kind, args.seconds, args.fps, pin=not args.no_pin)
         steps.update()
     steps.close()
 

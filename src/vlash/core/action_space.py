@@ -74,7 +74,7 @@ class ActionSpace:
     def absolute(cls, dim: int, **kw) -> ActionSpace:
         return cls.uniform("absolute", dim, **kw)
 
-    @property
+    @cached_property
     def delta_mask(self) -> np.ndarray:
         return np.array([k == "delta" for k in self.kinds], dtype=bool)
 
@@ -94,11 +94,17 @@ class ActionSpace:
 
         return (*split(delta), *split(absolute))
 
-    @property
+    @cached_property
+    def identity_map(self) -> bool:
+        """State dim i is driven by action dim i, for every dim, all of one kind."""
+        same = self.is_delta or all(k != "delta" for k in self.kinds)
+        return same and self.state_source == tuple(range(self.action_dim))
+
+    @cached_property
     def is_delta(self) -> bool:
         return bool(self.delta_mask.all())
 
-    @property
+    @cached_property
     def is_absolute(self) -> bool:
         return not self.delta_mask.any()
 

@@ -38,6 +38,8 @@ def rollforward(state: np.ndarray, pending: np.ndarray, space: ActionSpace) -> n
     out = state.copy()
     if pending.shape[-2] == 0:
         return out
+    if space.identity_map:  # the common case, without fancy indexing
+        return state + pending.sum(axis=-2) if space.is_delta else pending[..., -1, :].copy()
     d_state, d_src, a_state, a_src = space.rollforward_index
     out[..., d_state] = state[..., d_state] + pending[..., :, d_src].sum(axis=-2)
     out[..., a_state] = pending[..., -1, a_src]

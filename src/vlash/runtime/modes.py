@@ -77,6 +77,12 @@ class Schedule:
         None when nothing is scheduled at all."""
         if not self.chunks:
             return None
+        if len(self.chunks) == 1:  # the common case: one chunk owns every upcoming tick
+            c = self.chunks[0]
+            lo = max(tick, c.start_tick) if tick >= c.start_tick else None
+            if lo is not None:
+                i = lo - c.start_tick
+                return c.actions[:, i : i + max(0, min(n, c.end_tick - lo))]
         parts, t = [], tick
         while t < tick + n:
             hit = self.action_at(t)

@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import contextlib
 import multiprocessing as mp
+import os
 import queue
 import threading
 import time
@@ -101,21 +102,32 @@ class SimulatedDelayWorker:
         self._pending.clear()
 
 
+def pin_current_thread(cpus: set[int] | None) -> None:
+    """Restrict the calling thread to `cpus` (Linux; a no-op elsewhere or for None).
+
+    Keeping inference and the control loop on different cores stops them from preempting
+    each other, which is most of the control jitter on a small machine."""
+    if cpus and hasattr(os, "sched_setaffinity"):
+        os.sched_setaffinity(0, set(cpus))
+
+
 class ThreadWorker:
     """A background thread. Cheap to start; shares the GIL with the control loop, so a
     policy that holds the GIL (pure-Python work) adds control jitter; torch ops release it."""
 
     kind = "thread"
 
-    def __init__(self, policy: ChunkPolicy):
+    def __init__(self, policy: ChunkPolicy, *, cpus: set[int] | None = None):
         self.spec = PolicySpec.of(policy)
         self._policy = policy
+        self._cpus = cpus
         self._requests: queue.Queue[InferenceRequest | None] = queue.Queue()
         self._results: queue.Queue[InferenceResult] = queue.Queue()
         self._thread = threading.Thread(target=self._loop, name="vlash-inference", daemon=True)
         self._thread.start()
 
     def _loop(self) -> None:
+        pin_current_thread(self._cpus)
         while (req := self._requests.get()) is not None:
             self._results.put(_run_policy(self._policy, req))
 
@@ -139,7 +151,8 @@ class ThreadWorker:
         self._thread.join(timeout_s)
 
 
-def _process_main(factory: PolicyFactory, requests, results, num_threads: int | None) -> None:
+def _process_main(factory: PolicyFactory, requests, results, num_threads, cpus) -> None:
+    pin_current_thread(cpus)
     if num_threads is not None:
         try:
             import torch
@@ -161,7 +174,9 @@ class ProcessWorker:
     """A child process (spawned, so CPU inference cannot starve the control loop of the GIL).
 
     The policy is built in the child from a picklable factory; its spec comes back first.
-    Data crosses a local pipe only (never a network socket).
+    Data crosses a local pipe only (never a network socket). `num_threads` caps torch's
+    intra-op threads in the child (None: leave torch alone, and do not import it); `cpus`
+    pins the child to those cores.
     """
 
     kind = "process"
@@ -171,6 +186,7 @@ class ProcessWorker:
         factory: PolicyFactory,
         *,
         num_threads: int | None = 1,
+        cpus: set[int] | None = None,
         start_timeout_s: float = 120.0,
     ):
         ctx = mp.get_context("spawn")
@@ -178,7 +194,7 @@ class ProcessWorker:
         self._results = ctx.Queue()
         self._proc = ctx.Process(
             target=_process_main,
-            args=(factory, self._requests, self._results, num_threads),
+            args=(factory, self._requests, self._results, num_threads, cpus),
             name="vlash-inference",
             daemon=True,
         )
@@ -254,7 +270,7 @@ def make_worker(kind: str, policy: Any, *, delay_steps: int = 0, **kw) -> Worker
     if kind == "sim":
         return SimulatedDelayWorker(policy, delay_steps)
     if kind == "thread":
-        return ThreadWorker(policy)
+        return ThreadWorker(policy, **kw)
     if kind == "process":
         return ProcessWorker(policy, **kw)
     raise ValueError(f"unknown worker kind {kind!r}; valid: 'sim', 'thread', 'process'")

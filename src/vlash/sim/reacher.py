@@ -18,6 +18,7 @@ import numpy as np
 
 from vlash.core import features
 from vlash.core.action_space import ActionSpace
+from vlash.core.rtc import prefix_weights
 from vlash.policies.base import RTCGuidance
 
 
@@ -137,10 +138,6 @@ class TrackingPolicy:
 def _inpaint(plan: np.ndarray, rtc: RTCGuidance) -> np.ndarray:
     """Deterministic planner's analogue of RTC guidance: blend toward the frozen prefix with
     RTC's prefix weights (1 over the delay, decaying over the overlap, 0 after)."""
-    from vlash.core.rtc import prefix_weights
-
     h = plan.shape[1]
-    w = np.asarray(prefix_weights(h, rtc.delay, rtc.execution_horizon), dtype=np.float64)
-    w[rtc.num_valid :] = 0.0
-    w = w[None, :, None]
+    w = prefix_weights(h, rtc.delay, rtc.execution_horizon, rtc.num_valid)[None, :, None]
     return w * rtc.prev_actions + (1 - w) * plan
