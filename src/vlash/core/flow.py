@@ -1,0 +1,116 @@
+"""Flow matching, written once for every policy: noising, the loss, and Euler sampling.
+
+Convention (as in the RTC Kinetix code): t runs from 0 (pure noise) to 1 (data),
+x_t = (1 - t) * eps + t * a, and the model predicts the velocity a - eps; sampling
+integrates dx/dt = v(x_t, t) from t = 0 to t = 1. (LeRobot's pi0 uses the mirrored time
+s = 1 - t and velocity eps - a; adapters convert at their edge.)
+
+Shapes: actions [..., H, A] where the leading dims are (batch,) or (batch, branches);
+the time has the leading dims only.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass
+
+import torch
+from torch import Tensor
+
+
+def sample_time(
+    shape: tuple[int, ...],
+    *,
+    alpha: float = 1.5,
+    beta: float = 1.0,
+    eps: float = 1e-3,
+    generator: torch.Generator | None = None,
+    device: torch.device | str | None = None,
+) -> Tensor:
+    """Flow times in [0, 1 - eps], biased toward noise like pi0 (its Beta(1.5, 1) on the noise
+    level s = 1 - t). alpha = beta = 1 gives uniform times."""
+    if alpha == 1.0 and beta == 1.0:
+        u = torch.rand(shape, generator=generator, device=device)
+    else:
+        # Beta(alpha, 1) has CDF x^alpha, so U^(1/alpha) samples it and honours `generator`.
+        if beta != 1.0:
+            raise ValueError("only beta == 1 (or alpha == beta == 1) is supported")
+        u = torch.rand(shape, generator=generator, device=device) ** (1.0 / alpha)
+    noise_level = u * (1.0 - eps) + eps
+    return 1.0 - noise_level
+
+
+def _expand(t: Tensor, like: Tensor) -> Tensor:
+    return t.reshape(t.shape + (1,) * (like.dim() - t.dim()))
+
+
+def interpolate(actions: Tensor, noise: Tensor, t: Tensor) -> Tensor:
+    """x_t = (1 - t) eps + t a."""
+    t = _expand(t, actions).to(actions.dtype)
+    return (1.0 - t) * noise + t * actions
+
+
+def velocity_target(actions: Tensor, noise: Tensor) -> Tensor:
+    """The constant velocity of the straight path from eps to a."""
+    return actions - noise
+
+
+@dataclass(frozen=True)
+class FlowLoss:
+    """loss: scalar mean over valid branches; per_branch: [...] each branch's mean squared error
+    over its non-padded (step, dim) entries; valid: [...] bool, which branches count."""
+
+    loss: Tensor
+    per_branch: Tensor
+    valid: Tensor
+
+
+def flow_loss(
+    v_pred: Tensor,
+    actions: Tensor,
+    noise: Tensor,
+    *,
+    action_is_pad: Tensor | None = None,
+    branch_valid: Tensor | None = None,
+    dim_mask: Tensor | None = None,
+) -> FlowLoss:
+    """Masked flow-matching MSE.
+
+    v_pred, actions, noise: [..., H, A]. action_is_pad: [..., H] True past the episode end.
+    branch_valid: [...] False for branches that must not count (e.g. an offset past the end).
+    dim_mask: [A] True for real action dims (False for zero-padded dims of a wider model).
+    A branch is valid when it is flagged valid and has at least one non-padded step; the loss
+    is the mean of the per-branch losses over valid branches, so packing N offsets of one
+    observation gives the same loss as averaging N separate single-offset losses.
+    """
+    err = (v_pred - velocity_target(actions, noise)).pow(2)
+    w = torch.ones(err.shape, dtype=err.dtype, device=err.device)
+    if action_is_pad is not None:
+        w = w * (~action_is_pad.bool()).to(err.dtype)[..., None]
+    if dim_mask is not None:
+        w = w * dim_mask.to(err.dtype)
+    denom = w.sum(dim=(-1, -2))
+    per_branch = (err * w).sum(dim=(-1, -2)) / denom.clamp_min(1.0)
+    valid = denom > 0
+    if branch_valid is not None:
+        valid = valid & branch_valid.bool()
+    vw = valid.to(err.dtype)
+    loss = (per_branch * vw).sum() / vw.sum().clamp_min(1.0)
+    return FlowLoss(loss=loss, per_branch=per_branch, valid=valid)
+
+
+VelocityFn = Callable[[Tensor, Tensor], Tensor]
+"""v(x_t [..., H, A], t [...]) -> velocity [..., H, A]."""
+
+
+def euler_sample(velocity_fn: VelocityFn, noise: Tensor, num_steps: int) -> Tensor:
+    """Integrate from noise (t = 0) to actions (t = 1) with `num_steps` Euler steps."""
+    if num_steps < 1:
+        raise ValueError("num_steps must be >= 1")
+    x = noise
+    dt = 1.0 / num_steps
+    lead = noise.shape[:-2]
+    for i in range(num_steps):
+        t = torch.full(lead, i * dt, dtype=noise.dtype, device=noise.device)
+        x = x + dt * velocity_fn(x, t)
+    return x
