@@ -177,3 +177,32 @@ def test_trained_offsets_round_the_rollforward_up():
     rec = tl.inferences[1]
     assert rec.end_tick - rec.start_tick == 1
     assert tl.chunk_ids[rec.start_tick + 1] == 0 and tl.chunk_ids[rec.start_tick + 2] == 1
+
+
+def test_delay_beyond_trained_offsets_is_reported():
+    tl, _, _ = run("vlash", UnitStepPolicy(), delay=3, k=4, trained_offsets=(0, 1, 2))
+    reports = [r.offset_report for r in tl.inferences]
+    assert reports[0] and "exceeds the largest trained offset 2" in reports[0]
+    assert tl.metrics()["offset_out_of_range"] == len(tl.inferences)
+    assert all(r.pending <= 2 for r in tl.inferences)
+
+
+def test_user_roll_forward_function_is_what_the_policy_sees():
+    from vlash.core.rollforward import FunctionRollForward
+
+    seen = []
+
+    def simulator_copy(state, pending, observation):
+        seen.append(pending.shape[1])
+        return state + 10.0 * pending.sum(axis=1)
+
+    robot, policy = CounterRobot(), UnitStepPolicy()
+    eng = Engine(
+        robot,
+        SimulatedDelayWorker(policy, 2),
+        EngineConfig(mode="vlash", execution_horizon=4),
+        estimator=FunctionRollForward(simulator_copy),
+    )
+    eng.run(12)
+    assert seen == [2, 2]
+    assert [float(s[0, 0]) for s, _ in policy.calls] == [0.0, 2.0 + 20.0, 6.0 + 20.0]

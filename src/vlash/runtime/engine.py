@@ -13,6 +13,7 @@ action is a stall, recorded with its reason.
 
 from __future__ import annotations
 
+import logging
 import time
 from collections import deque
 from collections.abc import Iterable
@@ -43,6 +44,8 @@ from vlash.runtime.modes import (
 from vlash.runtime.robot import Episodic, Eventful, Robot
 from vlash.runtime.timeline import InferenceRecord, Timeline
 from vlash.runtime.workers import InferenceRequest, InferenceResult, SimulatedDelayWorker, Worker
+
+log = logging.getLogger(__name__)
 
 STARVATION = ("hold", "stop")
 BAD_CHUNK = ("raise", "drop")
@@ -103,7 +106,6 @@ class _InFlight:
 @dataclass
 class _Counters:
     dropped_chunks: int = 0
-    late_offsets: int = 0
     events: list[int] = field(default_factory=list)
 
 
@@ -160,7 +162,8 @@ class Engine:
         self.estimator = estimator or ActionRollForward(space)
 
     # ---------------------------------------------------------------------------------
-    def _delay_estimate(self, measured: deque[int]) -> int:
+    def _delay_estimate(self, measured: deque[int]) -> tuple[int, str | None]:
+        """(Δ to plan with, a report when Δ exceeds the trained offsets, else None)."""
         sim_delay = getattr(self.worker, "delay_steps", None)
         if sim_delay is not None:
             delay = sim_delay
@@ -168,8 +171,8 @@ class Engine:
             delay = max(measured) if measured else self.config.initial_delay_steps
         if self.config.mode == "vlash" and self.config.trained_offsets is not None:
             choice = select_offset_steps(delay, self.config.trained_offsets)
-            return choice.offset
-        return delay
+            return choice.offset, (None if choice.in_range else choice.report())
+        return delay, None
 
     def _validate_state(self, obs: dict, tick: int) -> np.ndarray:
         if features.STATE not in obs:
@@ -280,12 +283,13 @@ class Engine:
                         )
 
                 # 4. maybe start the next inference.
+                delay, offset_report = self._delay_estimate(measured)
                 view = SchedulerView(
                     tick=tick,
                     schedule=schedule,
                     in_flight=in_flight is not None,
                     last_start_tick=last_start,
-                    delay_estimate=self._delay_estimate(measured),
+                    delay_estimate=delay,
                 )
                 if self.mode.should_start(view):
                     cond, policy_obs = self.prepare_request(view, state, obs)
@@ -299,7 +303,10 @@ class Engine:
                         observed_state=state.copy() if cfg.record_states else None,
                         pending=cond.pending,
                         delay_estimate=view.delay_estimate,
+                        offset_report=offset_report,
                     )
+                    if offset_report and not any(r.offset_report for r in timeline.inferences):
+                        log.warning("inference %d: %s", next_id, offset_report)
                     timeline.inferences.append(rec)
                     in_flight = _InFlight(
                         next_id, tick, time.perf_counter(), cond.handover_tick, rec

@@ -25,6 +25,8 @@ class InferenceRecord:
     pending: int
     """Pending actions rolled forward (VLASH), else 0."""
     delay_estimate: int
+    offset_report: str | None = None
+    """Set when the delay exceeded every trained offset (the policy runs out of range)."""
     end_tick: int | None = None
     compute_s: float | None = None
     """Time inside policy.infer."""
@@ -163,6 +165,7 @@ class Timeline:
             "reaction_ticks": react,
             "reaction_ms_mean": _mean([r * self.period_s * 1e3 for r in react]),
             "dropped_chunks": self.dropped_chunks,
+            "offset_out_of_range": sum(1 for r in self.inferences if r.offset_report),
             "overruns": self.overruns,
             "stopped": self.stopped,
         }
