@@ -143,10 +143,14 @@ def measure_overhead(policy: MatmulPolicy, repeats: int, pending: int = 4) -> di
             prep[m].append(p)
     assert engines["vlash"].prepare_request(view, state, obs)[0].pending == pending
     med = {m: statistics.median(v) for m, v in total.items()}
+    # Each VLASH call is compared with the Sync call made right next to it, so load that
+    # drifts over the run (this machine is shared) cancels out of the ratio.
+    paired = statistics.median(v / s for v, s in zip(total["vlash"], total["sync"], strict=True))
     return {
         "sync_call_ms": med["sync"] * 1e3,
         "vlash_call_ms": med["vlash"] * 1e3,
-        "vlash_overhead_ratio": med["vlash"] / med["sync"],
+        "vlash_overhead_ratio": paired,
+        "ratio_of_medians": med["vlash"] / med["sync"],
         "sync_prepare_us": statistics.median(prep["sync"]) * 1e6,
         "vlash_prepare_us": statistics.median(prep["vlash"]) * 1e6,
         "repeats": repeats,
@@ -167,7 +171,7 @@ def core_split() -> tuple[set[int] | None, set[int] | None]:
 
 
 def measure_jitter(
-    policy: MatmulPolicy, worker_kind: str, seconds: float, fps: float, pin: bool
+    policy: MatmulPolicy, worker_kind: str, seconds: float, fps: float, pin: bool, realtime: bool
 ) -> dict:
     import os
 
@@ -188,12 +192,16 @@ def measure_jitter(
         cfg = EngineConfig(
             mode="vlash", execution_horizon=10, trigger="back_to_back", record_states=False
         )
-        tl = Engine(robot, worker, cfg, WallClock(fps)).run(int(seconds * fps))
+        clock = WallClock(fps, realtime=realtime)
+        tl = Engine(robot, worker, cfg, clock).run(int(seconds * fps))
     finally:
         pin_current_thread(before)
     m = tl.metrics()
     return {
         "worker": worker_kind,
+        "setup": ("pinned" if control else "unpinned")
+        + (" + SCHED_FIFO" if clock.realtime_used else ""),
+        "realtime": clock.realtime_used,
         "pinned": {"control": sorted(control), "inference": sorted(inference)} if control else None,
         "ticks": m["ticks"],
         "inferences": m["inferences"],
@@ -211,10 +219,13 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--fps", type=float, default=50.0)
     ap.add_argument("--inference-ms", type=float, default=20.0)
     ap.add_argument("--seconds", type=float, default=10.0, help="per worker, for jitter")
-    ap.add_argument("--repeats", type=int, default=100, help="interleaved calls per mode")
+    ap.add_argument("--repeats", type=int, default=200, help="interleaved calls per mode")
     ap.add_argument("--quick", action="store_true", help="3 s per worker, 30 repeats")
     ap.add_argument(
-        "--no-pin", action="store_true", help="do not put inference and control on separate cores"
+        "--no-pin", action="store_true", help="tuned runs: do not pin control and inference apart"
+    )
+    ap.add_argument(
+        "--no-realtime", action="store_true", help="tuned runs: do not ask for SCHED_FIFO"
     )
     args = ap.parse_args(argv)
     if args.quick:
@@ -225,13 +236,17 @@ def main(argv: list[str] | None = None) -> int:
 
     torch.set_num_threads(1)
     policy = calibrate(args.inference_ms)
-    steps = tqdm(total=3, desc="bench engine", unit="part")
+    steps = tqdm(total=5, desc="bench engine", unit="part")
     overhead = measure_overhead(policy, args.repeats)
     steps.update()
-    jitter = {}
+    runs = []
     for kind in ("thread", "process"):
-        jitter[kind] = measure_jitter(policy, kind, args.seconds, args.fps, pin=not args.no_pin)
-        steps.update()
+        for tuned in (False, True):
+            pin = tuned and not args.no_pin
+            rt = tuned and not args.no_realtime
+            runs.append(measure_jitter(policy, kind, args.seconds, args.fps, pin=pin, realtime=rt))
+            runs[-1]["tuned"] = tuned
+            steps.update()
     steps.close()
 
     print(
@@ -264,9 +279,10 @@ def main(argv: list[str] | None = None) -> int:
     )
     print(
         table(
-            list(jitter.values()),
+            runs,
             [
                 ("worker", "worker"),
+                ("setup", "control loop"),
                 ("compute_ms_mean", "inference ms"),
                 ("inferences", "inferences"),
                 ("jitter_p50_ms", "jitter p50 ms"),
@@ -275,9 +291,13 @@ def main(argv: list[str] | None = None) -> int:
             ],
         )
     )
-    p99 = jitter["process"]["jitter_p99_ms"]
+    tuned = {r["worker"]: r for r in runs if r["tuned"]}
+    default = {r["worker"]: r for r in runs if not r["tuned"]}
+    p99 = tuned["process"]["jitter_p99_ms"]
     print(
-        f"jitter_p99_ms (process) = {p99:.3f}  (target <= 2.0: {'met' if p99 <= 2.0 else 'MISSED'})"
+        f"jitter_p99_ms (process, {tuned['process']['setup']}) = {p99:.3f}  "
+        f"(target <= 2.0: {'met' if p99 <= 2.0 else 'MISSED'}); "
+        f"default set-up: {default['process']['jitter_p99_ms']:.3f}"
     )
     payload = {
         "benchmark": "engine",
@@ -286,8 +306,9 @@ def main(argv: list[str] | None = None) -> int:
         "policy": policy.__dict__ | {"target_ms": args.inference_ms},
         "vlash_overhead_ratio": ratio,
         "overhead": overhead,
-        "jitter_p99_ms": {k: v["jitter_p99_ms"] for k, v in jitter.items()},
-        "jitter": jitter,
+        "jitter_p99_ms": {k: v["jitter_p99_ms"] for k, v in tuned.items()},
+        "jitter_p99_ms_default_setup": {k: v["jitter_p99_ms"] for k, v in default.items()},
+        "jitter_runs": runs,
         "targets": {"vlash_overhead_ratio": 1.01, "jitter_p99_ms_process": 2.0},
         "met": {"vlash_overhead_ratio": ratio <= 1.01, "jitter_p99_ms_process": p99 <= 2.0},
     }

@@ -341,6 +341,7 @@ class Engine:
                 if isinstance(self.robot, Episodic) and np.all(self.robot.done()):
                     break
         finally:
+            self.clock.stop()
             self.worker.close()
         timeline.dropped_chunks = counters.dropped_chunks
         timeline.events = counters.events
