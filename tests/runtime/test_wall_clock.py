@@ -44,3 +44,22 @@ def test_process_worker_runs_reacher_with_rtc_guidance():
     assert len(ok) >= 5
     assert all(r.delay_ticks >= 2 for r in ok)  # 30 ms at 20 ms per tick
     assert np.isfinite(robot.tracking_error())
+
+
+def test_realtime_clock_runs_fifo_and_restores_policy():
+    import os
+
+    class PolicyProbe(CounterRobot):
+        def get_observation(self):
+            self.seen = os.sched_getscheduler(0)
+            return super().get_observation()
+
+    before = os.sched_getscheduler(0)
+    robot = PolicyProbe()
+    clock = WallClock(fps=100, realtime=True)
+    Engine(robot, ThreadWorker(SleepyPolicy(0.0)), EngineConfig(mode="vlash"), clock).run(5)
+    assert os.sched_getscheduler(0) == before
+    if clock.realtime_used:  # root / CAP_SYS_NICE
+        assert robot.seen == os.SCHED_FIFO
+    else:
+        assert robot.seen == before
