@@ -1,0 +1,1 @@
+"""Simulated robots for tests, demos and the dynamic-task benchmark (pure numpy, batched)."""

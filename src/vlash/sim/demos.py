@@ -1,0 +1,171 @@
+"""Scripted-expert demonstrations written as a LeRobotDataset v3.0.
+
+The expert re-plans every tick on a batch of environments; each environment's episode
+(until it is done) becomes one dataset episode with ``observation.state`` (joint
+positions), ``observation.environment_state`` (world vector), ``action`` (the executed
+first action of each chunk, delta or absolute as the task is configured), optionally
+``observation.images.top``, and the task instruction. `vlash train` and LeRobot's tools read
+it like any recorded dataset; a ``vlash_sim.json`` beside it records how it was generated.
+
+    python -m vlash.sim.demos --task goalie --episodes 200 --root /tmp/goalie_demos
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import json
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from vlash.core import features as _features
+from vlash.sim import tasks as _tasks
+from vlash.sim.tasks.base import IMAGE_KEY, ActionKind
+
+JOINT_NAMES = ["shoulder", "elbow"]
+
+
+@dataclass(frozen=True)
+class DemoConfig:
+    task: str = "goalie"
+    action_kind: ActionKind = "delta"
+    num_episodes: int = 100
+    num_envs: int = 64
+    """Environments rolled out together per batch."""
+    seed: int = 0
+    disturbance: float = 1.0
+    horizon: int = 8
+    only_successes: bool = True
+    """Keep only episodes the expert won (imitation data should show the task done)."""
+    images: bool = False
+    image_size: int = 64
+
+
+def dataset_features(task: _tasks.ArmTask, images: bool = False) -> dict[str, dict[str, Any]]:
+    """LeRobot feature spec of a task's frames."""
+    feats: dict[str, dict[str, Any]] = {
+        _features.STATE: {"dtype": "float32", "shape": (2,), "names": JOINT_NAMES},
+        _features.ENV_STATE: {"dtype": "float32", "shape": (task.env_state_dim,), "names": None},
+        _features.ACTION: {"dtype": "float32", "shape": (2,), "names": JOINT_NAMES},
+    }
+    if images:
+        size = task.config.image_size
+        feats[IMAGE_KEY] = {
+            "dtype": "image",
+            "shape": (size, size, 3),
+            "names": ["height", "width", "channels"],
+        }
+    return feats
+
+
+def rollout_batch(task: _tasks.ArmTask, expert, seed: int) -> list[dict[str, np.ndarray]]:
+    """One batched closed-loop expert rollout -> per-env episodes (frames until done)."""
+    task.reset(seed)
+    keys = [_features.STATE, _features.ENV_STATE] + ([IMAGE_KEY] if task.config.render else [])
+    frames: dict[str, list[np.ndarray]] = {k: [] for k in keys + [_features.ACTION]}
+    alive: list[np.ndarray] = []
+    while not task.done().all():
+        obs = task.get_observation()
+        alive.append(~task.done())
+        action = expert.infer(obs)[:, 0]
+        for k in keys:
+            frames[k].append(np.asarray(obs[k]))
+        frames[_features.ACTION].append(action)
+        task.send_action(action)
+    stacked = {k: np.stack(v, axis=1) for k, v in frames.items()}  # [B, T, ...]
+    lengths = np.stack(alive, axis=1).sum(axis=1)
+    success = task.success()
+    return [
+        {"length": int(lengths[b]), "success": bool(success[b])}
+        | {k: v[b, : lengths[b]] for k, v in stacked.items()}
+        for b in range(task.num_envs)
+    ]
+
+
+def write_demos(repo_id: str, root: str | Path, cfg: DemoConfig = DemoConfig()):
+    """Roll out the expert and write `cfg.num_episodes` episodes; returns the dataset."""
+    from lerobot.datasets.lerobot_dataset import LeRobotDataset  # heavy: import on use
+
+    task_cls, _ = _tasks.task_classes(cfg.task)
+    task_cfg = dataclasses.replace(
+        task_cls.config_cls(), render=cfg.images, image_size=cfg.image_size
+    )
+    task = _tasks.make_task(
+        cfg.task, cfg.num_envs, cfg.action_kind, cfg.seed, cfg.disturbance, config=task_cfg
+    )
+    expert = _tasks.make_expert(task, horizon=cfg.horizon)
+    fps = round(1.0 / task.config.dt)
+    dataset = LeRobotDataset.create(
+        repo_id,
+        fps=fps,
+        features=dataset_features(task, cfg.images),
+        root=root,
+        robot_type="vlash_planar_arm",
+        use_videos=False,
+    )
+    written, batch, tried, won = 0, 0, 0, 0
+    while written < cfg.num_episodes:
+        if batch > 100 and written == 0:
+            raise RuntimeError(f"the expert never succeeded on {cfg.task} in {tried} episodes")
+        for episode in rollout_batch(task, expert, seed=cfg.seed + 1_000_003 * batch):
+            tried += 1
+            won += episode["success"]
+            if written >= cfg.num_episodes or (cfg.only_successes and not episode["success"]):
+                continue
+            for i in range(episode["length"]):
+                frame = {
+                    _features.STATE: episode[_features.STATE][i].astype(np.float32),
+                    _features.ENV_STATE: episode[_features.ENV_STATE][i].astype(np.float32),
+                    _features.ACTION: episode[_features.ACTION][i].astype(np.float32),
+                    _features.TASK: task.instruction,
+                }
+                if cfg.images:
+                    frame[IMAGE_KEY] = episode[IMAGE_KEY][i]
+                dataset.add_frame(frame)
+            dataset.save_episode()
+            written += 1
+        batch += 1
+    dataset.finalize()
+    meta = {
+        "generator": "vlash.sim.demos",
+        "demo_config": dataclasses.asdict(cfg),
+        "task_config": dataclasses.asdict(task.config),
+        "expert_success_rate": won / max(tried, 1),
+    }
+    (Path(root) / "vlash_sim.json").write_text(json.dumps(meta, indent=2))
+    return dataset
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(
+        description="Write scripted-expert demos (LeRobotDataset v3.0)."
+    )
+    parser.add_argument("--task", default="goalie", choices=sorted(_tasks.TASKS))
+    parser.add_argument("--action-kind", default="delta", choices=["delta", "absolute"])
+    parser.add_argument("--episodes", type=int, default=100)
+    parser.add_argument("--num-envs", type=int, default=64)
+    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--disturbance", type=float, default=1.0)
+    parser.add_argument("--images", action="store_true")
+    parser.add_argument("--repo-id", default=None)
+    parser.add_argument("--root", required=True)
+    args = parser.parse_args()
+    cfg = DemoConfig(
+        task=args.task,
+        action_kind=args.action_kind,
+        num_episodes=args.episodes,
+        num_envs=args.num_envs,
+        seed=args.seed,
+        disturbance=args.disturbance,
+        images=args.images,
+    )
+    repo_id = args.repo_id or f"vlash/sim_{args.task}_{args.action_kind}"
+    ds = write_demos(repo_id, args.root, cfg)
+    print(f"wrote {ds.num_episodes} episodes, {ds.num_frames} frames to {args.root}")
+
+
+if __name__ == "__main__":
+    main()

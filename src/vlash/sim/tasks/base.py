@@ -1,0 +1,253 @@
+"""What every dynamic task shares: the arm, the batched Robot calls, episodes and experts.
+
+A task is a batch of B environments stepped in lockstep. Each tick `send_action` moves the
+arm (speed-limited position control, see `vlash.sim.arm`) and then the world, which sees
+the arm's end effector sweep from where it was to where it is. Finished environments freeze,
+so `success()` is final once `done()` is set.
+
+Random draws are fixed-size (one value per environment per call, every tick), so the
+disturbances an environment sees depend only on the seed and on the world, not on the
+policy: two policies run with the same seed face the same kicks (paired comparisons).
+
+Observations (LeRobot keys): ``observation.state`` = joint positions [B, 2],
+``observation.environment_state`` = the task's world vector [B, E], ``task`` = instruction
+strings, and with ``render=True`` ``observation.images.top`` = [B, S, S, 3] uint8.
+"""
+
+from __future__ import annotations
+
+import abc
+from dataclasses import dataclass, field
+from typing import Any, Literal
+
+import numpy as np
+
+from vlash.core import features as _features
+from vlash.core.action_space import ActionSpace
+from vlash.policies.base import Observation, RTCGuidance
+from vlash.sim import arm as _arm
+from vlash.sim import render as _render
+
+ActionKind = Literal["delta", "absolute"]
+IMAGE_KEY = _features.IMAGES_PREFIX + "top"
+
+
+@dataclass(frozen=True)
+class TaskConfig:
+    """Settings every task has; tasks subclass this with their world parameters."""
+
+    dt: float = 0.05
+    """Control period (20 Hz): a delay of 4 ticks is 200 ms."""
+    episode_steps: int = 60
+    arm: _arm.ArmConfig = field(default_factory=_arm.ArmConfig)
+    home: tuple[float, float] = (0.0, 0.55)
+    """End-effector position the arm starts at (with a little noise)."""
+    home_noise: float = 0.05
+    render: bool = False
+    image_size: int = 64
+    view: tuple[float, float, float, float] = (-1.1, 1.1, -0.2, 2.0)
+    """Rendered world rectangle (x0, x1, y0, y1)."""
+
+
+def poisson_events(rng: np.random.Generator, rate: float, dt: float, n: int) -> np.ndarray:
+    """[n] bool: which environments see a random event this tick (a Poisson process)."""
+    if rate <= 0:
+        return np.zeros(n, dtype=bool)
+    return rng.random(n) < -np.expm1(-rate * dt)
+
+
+def swept_distance(
+    a0: np.ndarray, a1: np.ndarray, b0: np.ndarray, b1: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
+    """Closest approach of two points moving linearly over one tick: a0->a1 and b0->b1,
+    all [B, 2]. Returns (distance [B], fraction of the tick at which it happens [B]).
+    Catches fast objects that would tunnel through each other between ticks."""
+    r0 = a0 - b0
+    dr = (a1 - b1) - r0
+    s = np.clip(-(r0 * dr).sum(-1) / np.maximum((dr * dr).sum(-1), 1e-12), 0.0, 1.0)
+    closest = r0 + s[:, None] * dr
+    return np.hypot(closest[:, 0], closest[:, 1]), s
+
+
+class ArmTask(abc.ABC):
+    """A batched dynamic task (implements vlash.runtime.robot.Robot, Episodic, Eventful)."""
+
+    name: str = ""
+    instruction: str = ""
+    env_state_dim: int = 0
+    config_cls: type[TaskConfig] = TaskConfig
+
+    def __init__(
+        self,
+        num_envs: int,
+        action_kind: ActionKind = "delta",
+        seed: int = 0,
+        disturbance: float = 1.0,
+        config: TaskConfig | None = None,
+    ) -> None:
+        if action_kind not in ("delta", "absolute"):
+            raise ValueError(f"action_kind must be 'delta' or 'absolute', got {action_kind!r}")
+        if disturbance < 0:
+            raise ValueError(f"disturbance must be >= 0, got {disturbance}")
+        self.config = config if config is not None else self.config_cls()
+        self.action_kind: ActionKind = action_kind
+        self.disturbance = float(disturbance)
+        self._num_envs = int(num_envs)
+        self._seed = seed
+        self._action_space = ActionSpace.uniform(action_kind, 2)
+        self.reset(seed)
+
+    # ---- Robot protocol -------------------------------------------------------------
+    @property
+    def num_envs(self) -> int:
+        return self._num_envs
+
+    @property
+    def action_space(self) -> ActionSpace:
+        return self._action_space
+
+    def reset(self, seed: int | None = None) -> None:
+        if seed is not None:
+            self._seed = seed
+        self.rng = np.random.default_rng(self._seed)
+        cfg = self.config
+        n = self._num_envs
+        home = np.asarray(cfg.home) + cfg.home_noise * self.rng.uniform(-1, 1, size=(n, 2))
+        self.q = _arm.inverse_kinematics(cfg.arm, home)
+        self.t = 0
+        self._done = np.zeros(n, dtype=bool)
+        self._success = np.zeros(n, dtype=bool)
+        self._reset_world()
+
+    def get_observation(self) -> dict[str, Any]:
+        obs: dict[str, Any] = {
+            _features.STATE: self.q.copy(),
+            _features.ENV_STATE: self._world_state(),
+            _features.TASK: [self.instruction] * self._num_envs,
+        }
+        if self.config.render:
+            obs[IMAGE_KEY] = self.render()
+        return obs
+
+    def send_action(self, action: np.ndarray) -> None:
+        action = np.asarray(action, dtype=np.float64).reshape(self._num_envs, 2)
+        target = action if self.action_kind == "absolute" else self.q + action
+        active = ~self._done
+        q_new = _arm.step_joints(self.config.arm, self.q, target, self.config.dt)
+        q_new[~active] = self.q[~active]
+        q_old, self.q = self.q, q_new
+        self._step_world(q_old, q_new, active)
+        self.t += 1
+        if self.t >= self.config.episode_steps:
+            left = ~self._done
+            self._success[left] = self._timeout_success()[left]
+            self._done[:] = True
+
+    # ---- Episodic / Eventful / metrics ------------------------------------------------
+    def done(self) -> np.ndarray:
+        return self._done.copy()
+
+    def success(self) -> np.ndarray:
+        return self._success.copy()
+
+    def inject_event(self) -> None:
+        """A disturbance now in every running environment (kick, jump, pop-up, gust)."""
+        self._event(~self._done)
+
+    def render(self) -> np.ndarray:
+        cfg = self.config
+        canvas = _render.Canvas(self._num_envs, cfg.image_size, cfg.view)
+        self._draw_world(canvas)
+        elbow, ee = _arm.forward_kinematics(cfg.arm, self.q)
+        base = np.zeros_like(ee)
+        canvas.segments(base, elbow, 0.06, (60, 60, 200))
+        canvas.segments(elbow, ee, 0.05, (90, 90, 230))
+        self._draw_effector(canvas, ee)
+        return canvas.result()
+
+    def end_effector(self) -> np.ndarray:
+        return _arm.end_effector(self.config.arm, self.q)
+
+    def _finish(self, mask: np.ndarray, success: bool | np.ndarray) -> None:
+        """End the episodes in `mask` (only those still running) with `success`."""
+        mask = mask & ~self._done
+        self._success[mask] = np.broadcast_to(success, mask.shape)[mask]
+        self._done |= mask
+
+    # ---- what each task defines --------------------------------------------------------
+    @abc.abstractmethod
+    def _reset_world(self) -> None: ...
+
+    @abc.abstractmethod
+    def _world_state(self) -> np.ndarray:
+        """[B, env_state_dim] float64: everything the expert needs about the world."""
+
+    @abc.abstractmethod
+    def _step_world(self, q_old: np.ndarray, q_new: np.ndarray, active: np.ndarray) -> None:
+        """Advance the world one tick; the arm moved from q_old to q_new (linear in joints)."""
+
+    @abc.abstractmethod
+    def _event(self, mask: np.ndarray) -> None: ...
+
+    def _timeout_success(self) -> np.ndarray:
+        return np.zeros(self._num_envs, dtype=bool)
+
+    def _draw_world(self, canvas: _render.Canvas) -> None:  # noqa: B027 - optional hook
+        """Draw the world's objects (the arm is drawn by `render`)."""
+
+    def _draw_effector(self, canvas: _render.Canvas, ee: np.ndarray) -> None:
+        canvas.disks(ee, 0.05, (30, 30, 120))
+
+
+class ScriptedExpert:
+    """An analytic planner that returns action chunks (implements ChunkPolicy).
+
+    It reads only the observation (joint positions + world vector) and the task's static
+    config, predicts the world H ticks ahead without knowing future disturbances, turns
+    that into per-tick joint goals and a speed-limited joint path, and emits the path as
+    absolute targets or as per-tick deltas. `lead` makes it predict the world `lead` ticks
+    past the observation (what an execution-time-aware policy must learn to do).
+    """
+
+    def __init__(
+        self, config: TaskConfig, action_kind: ActionKind = "delta", horizon: int = 8, lead: int = 0
+    ) -> None:
+        self.config = config
+        self.action_kind: ActionKind = action_kind
+        self._horizon = int(horizon)
+        self.lead = int(lead)
+        self._action_space = ActionSpace.uniform(action_kind, 2)
+
+    @property
+    def horizon(self) -> int:
+        return self._horizon
+
+    @property
+    def action_space(self) -> ActionSpace:
+        return self._action_space
+
+    @property
+    def supports_rtc(self) -> bool:
+        return False
+
+    def infer(self, observation: Observation, rtc: RTCGuidance | None = None) -> np.ndarray:
+        q0 = np.asarray(observation[_features.STATE], dtype=np.float64)
+        world = np.asarray(observation[_features.ENV_STATE], dtype=np.float64)
+        path = self.plan(q0, world)
+        if self.action_kind == "absolute":
+            return path
+        return np.diff(np.concatenate([q0[:, None], path], axis=1), axis=1)
+
+    def plan(self, q0: np.ndarray, world: np.ndarray) -> np.ndarray:
+        """[B, H, 2] joint positions after each of the next H ticks."""
+        goals = self.ee_goals(q0, world)  # [B, H, 2]
+        q_goal = _arm.inverse_kinematics(self.config.arm, goals, q_ref=q0[:, None, :])
+        return _arm.plan_joint_path(self.config.arm, q0, q_goal, self.config.dt)
+
+    def ee_goals(self, q0: np.ndarray, world: np.ndarray) -> np.ndarray:
+        """[B, H, 2] where the end effector should head at each of the next H ticks."""
+        raise NotImplementedError
+
+
+def end_effector_of(cfg: TaskConfig, q: np.ndarray) -> np.ndarray:
+    return _arm.end_effector(cfg.arm, q)
