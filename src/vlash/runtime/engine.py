@@ -104,9 +104,17 @@ class _InFlight:
 
 
 @dataclass
-class _Counters:
-    dropped_chunks: int = 0
-    events: list[int] = field(default_factory=list)
+class _Run:
+    """Mutable state of one `Engine.run`."""
+
+    timeline: Timeline
+    schedule: Schedule = field(default_factory=Schedule)
+    in_flight: _InFlight | None = None
+    last_start: int | None = None
+    last_action: np.ndarray | None = None
+    measured: deque[int] = field(default_factory=deque)
+    next_id: int = 0
+    executed_any: bool = False
 
 
 class Engine:
@@ -217,133 +225,138 @@ class Engine:
     def run(
         self, max_ticks: int, *, events: Iterable[int] = (), seed: int | None = None
     ) -> Timeline:
-        """Run up to `max_ticks` ticks (fewer if every env is done or the run stops)."""
+        """Run up to `max_ticks` ticks (fewer if every env is done or the run stops).
+        The worker is closed when this returns or raises."""
         cfg = self.config
-        events = sorted(set(int(e) for e in events))
-        if events and not isinstance(self.robot, Eventful):
+        pending_events = sorted(set(int(e) for e in events))
+        if pending_events and not isinstance(self.robot, Eventful):
             raise ValueError("events were requested but the robot has no inject_event()")
-        timeline = Timeline(
-            mode=cfg.mode,
-            period_s=self.clock.period_s,
-            real_time=self.clock.real_time,
-            execution_horizon=cfg.execution_horizon,
-            horizon=self.horizon,
+        run = _Run(
+            timeline=Timeline(
+                mode=cfg.mode,
+                period_s=self.clock.period_s,
+                real_time=self.clock.real_time,
+                execution_horizon=cfg.execution_horizon,
+                horizon=self.horizon,
+            ),
+            measured=deque(maxlen=cfg.latency_window),
         )
         self.robot.reset(seed=seed)
-        schedule = Schedule()
-        in_flight: _InFlight | None = None
-        last_start: int | None = None
-        last_action: np.ndarray | None = None
-        measured: deque[int] = deque(maxlen=cfg.latency_window)
-        next_id = 0
-        executed_any = False
-        counters = _Counters()
         self.clock.start()
         try:
             for tick in range(max_ticks):
                 t_now = self.clock.wait_tick(tick)
-                if events and tick == events[0]:
+                if pending_events and tick == pending_events[0]:
                     self.robot.inject_event()
-                    counters.events.append(events.pop(0))
+                    run.timeline.events.append(pending_events.pop(0))
                 obs = self.robot.get_observation()
                 state = self._validate_state(obs, tick)
-
-                # 3. land finished inferences.
-                def land(results: list[InferenceResult], tick=tick) -> None:
-                    nonlocal in_flight
-                    for res in results:
-                        if in_flight is None or res.request_id != in_flight.request_id:
-                            continue  # a stale result (e.g. after a drop) is never executed
-                        rec = in_flight.record
-                        rec.end_tick = tick
-                        rec.compute_s = res.compute_s
-                        rec.latency_s = time.perf_counter() - in_flight.submitted_s
-                        measured.append(tick - in_flight.tick)
-                        try:
-                            chunk = self._validate_chunk(res)
-                        except ChunkError:
-                            if cfg.on_bad_chunk == "raise":
-                                raise
-                            rec.status = "dropped"
-                            counters.dropped_chunks += 1
-                            in_flight = None
-                            continue
-                        start, end = self.mode.place(in_flight.tick, tick, in_flight.handover_tick)
-                        schedule.place(PlacedChunk(in_flight.request_id, chunk, start, end), tick)
-                        rec.status = "ok"
-                        in_flight = None
-
-                land(self.worker.poll(tick))
-                if in_flight is not None and self.clock.real_time:
-                    waited = time.perf_counter() - in_flight.submitted_s
-                    if waited > cfg.inference_timeout_s:
-                        raise InferenceTimeoutError(
-                            f"inference {in_flight.request_id} still running after {waited:.1f} s "
-                            f"(timeout {cfg.inference_timeout_s} s)"
-                        )
-
-                # 4. maybe start the next inference.
-                delay, offset_report = self._delay_estimate(measured)
-                view = SchedulerView(
-                    tick=tick,
-                    schedule=schedule,
-                    in_flight=in_flight is not None,
-                    last_start_tick=last_start,
-                    delay_estimate=delay,
-                )
-                if self.mode.should_start(view):
-                    cond, policy_obs = self.prepare_request(view, state, obs)
-                    if cond.handover_tick is not None:
-                        schedule.truncate(cond.handover_tick)
-                    rec = InferenceRecord(
-                        request_id=next_id,
-                        start_tick=tick,
-                        start_s=t_now,
-                        conditioned_state=cond.state.copy() if cfg.record_states else None,
-                        observed_state=state.copy() if cfg.record_states else None,
-                        pending=cond.pending,
-                        delay_estimate=view.delay_estimate,
-                        offset_report=offset_report,
-                    )
-                    if offset_report and not any(r.offset_report for r in timeline.inferences):
-                        log.warning("inference %d: %s", next_id, offset_report)
-                    timeline.inferences.append(rec)
-                    in_flight = _InFlight(
-                        next_id, tick, time.perf_counter(), cond.handover_tick, rec
-                    )
-                    self.worker.submit(InferenceRequest(next_id, tick, policy_obs, cond.rtc))
-                    next_id += 1
-                    last_start = tick
-                    land(self.worker.poll(tick))  # Δ = 0 lands in the same tick
-
-                # 5. act.
-                hit = schedule.action_at(tick)
-                if hit is not None:
-                    chunk, index = hit
-                    action = chunk.actions[:, index]
-                    executed_any = True
-                    timeline.record_tick(tick, t_now, chunk.chunk_id, index, "", action, state)
-                else:
-                    if not executed_any:
-                        reason = "warmup"
-                    elif self.mode.stall_is_by_design() and in_flight is not None:
-                        reason = "sync_wait"
-                    else:
-                        reason = "starved"
-                    if reason == "starved" and cfg.on_starvation == "stop":
-                        timeline.stopped = f"starved at tick {tick}: no chunk covered it"
-                        timeline.record_tick(tick, t_now, -1, -1, reason, None, state)
-                        break
-                    action = self.space.hold_action(state, last_action)
-                    timeline.record_tick(tick, t_now, -1, -1, reason, action, state)
-                self.robot.send_action(action)
-                last_action = action
+                self._land(run, tick)
+                self._check_timeout(run)
+                self._maybe_start(run, tick, t_now, state, obs)
+                if not self._act(run, tick, t_now, state):
+                    break
                 if isinstance(self.robot, Episodic) and np.all(self.robot.done()):
                     break
         finally:
             self.clock.stop()
             self.worker.close()
-        timeline.dropped_chunks = counters.dropped_chunks
-        timeline.events = counters.events
-        timeline.overruns = self.clock.overruns
-        return timeline
+        run.timeline.overruns = self.clock.overruns
+        return run.timeline
+
+    def _land(self, run: _Run, tick: int) -> None:
+        """Validate and place every finished inference."""
+        for res in self.worker.poll(tick):
+            flight = run.in_flight
+            if flight is None or res.request_id != flight.request_id:
+                continue  # a stale result (e.g. after a drop) is never executed
+            rec = flight.record
+            rec.end_tick = tick
+            rec.compute_s = res.compute_s
+            rec.latency_s = time.perf_counter() - flight.submitted_s
+            run.measured.append(tick - flight.tick)
+            run.in_flight = None
+            try:
+                chunk = self._validate_chunk(res)
+            except ChunkError:
+                if self.config.on_bad_chunk == "raise":
+                    raise
+                rec.status = "dropped"
+                run.timeline.dropped_chunks += 1
+                continue
+            start, end = self.mode.place(flight.tick, tick, flight.handover_tick)
+            run.schedule.place(PlacedChunk(flight.request_id, chunk, start, end), tick)
+            rec.status = "ok"
+
+    def _check_timeout(self, run: _Run) -> None:
+        if run.in_flight is None or not self.clock.real_time:
+            return
+        waited = time.perf_counter() - run.in_flight.submitted_s
+        if waited > self.config.inference_timeout_s:
+            raise InferenceTimeoutError(
+                f"inference {run.in_flight.request_id} still running after {waited:.1f} s "
+                f"(timeout {self.config.inference_timeout_s} s)"
+            )
+
+    def _maybe_start(
+        self, run: _Run, tick: int, t_now: float, state: np.ndarray, obs: dict
+    ) -> None:
+        """Start the next inference if the mode says so."""
+        delay, offset_report = self._delay_estimate(run.measured)
+        view = SchedulerView(
+            tick=tick,
+            schedule=run.schedule,
+            in_flight=run.in_flight is not None,
+            last_start_tick=run.last_start,
+            delay_estimate=delay,
+        )
+        if not self.mode.should_start(view):
+            return
+        cond, policy_obs = self.prepare_request(view, state, obs)
+        if cond.handover_tick is not None:
+            run.schedule.truncate(cond.handover_tick)
+        keep = self.config.record_states
+        rec = InferenceRecord(
+            request_id=run.next_id,
+            start_tick=tick,
+            start_s=t_now,
+            conditioned_state=cond.state.copy() if keep else None,
+            observed_state=state.copy() if keep else None,
+            pending=cond.pending,
+            delay_estimate=delay,
+            offset_report=offset_report,
+        )
+        if offset_report and not any(r.offset_report for r in run.timeline.inferences):
+            log.warning("inference %d: %s", run.next_id, offset_report)
+        run.timeline.inferences.append(rec)
+        run.in_flight = _InFlight(run.next_id, tick, time.perf_counter(), cond.handover_tick, rec)
+        self.worker.submit(InferenceRequest(run.next_id, tick, policy_obs, cond.rtc))
+        run.next_id += 1
+        run.last_start = tick
+        self._land(run, tick)  # Δ = 0 lands in the same tick
+
+    def _act(self, run: _Run, tick: int, t_now: float, state: np.ndarray) -> bool:
+        """Execute this tick's action or stall; False when the run must stop."""
+        tl = run.timeline
+        hit = run.schedule.action_at(tick)
+        if hit is not None:
+            chunk, index = hit
+            action = chunk.actions[:, index]
+            run.executed_any = True
+            tl.record_tick(tick, t_now, chunk.chunk_id, index, "", action, state)
+        else:
+            if not run.executed_any:
+                reason = "warmup"
+            elif self.mode.stall_is_by_design() and run.in_flight is not None:
+                reason = "sync_wait"
+            else:
+                reason = "starved"
+            if reason == "starved" and self.config.on_starvation == "stop":
+                tl.stopped = f"starved at tick {tick}: no chunk covered it"
+                tl.record_tick(tick, t_now, -1, -1, reason, None, state)
+                return False
+            action = self.space.hold_action(state, run.last_action)
+            tl.record_tick(tick, t_now, -1, -1, reason, action, state)
+        self.robot.send_action(action)
+        run.last_action = action
+        return True
