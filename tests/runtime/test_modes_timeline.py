@@ -13,6 +13,11 @@ from .helpers import CounterRobot, EchoPolicy, UnitStepPolicy
 S = (-1, -1)  # a stall
 
 
+def ticks(spec: str) -> list[tuple[int, int]]:
+    """ "-- 0:2 0:3" -> [stall, (chunk 0, index 2), (chunk 0, index 3)]."""
+    return [S if tok == "--" else tuple(int(x) for x in tok.split(":")) for tok in spec.split()]
+
+
 def run(mode, policy=None, *, delay=2, k=4, ticks=12, robot=None, **cfg):
     robot = robot or CounterRobot()
     policy = policy or EchoPolicy()
@@ -27,20 +32,7 @@ def run(mode, policy=None, *, delay=2, k=4, ticks=12, robot=None, **cfg):
 
 def test_sync_timeline():
     tl, _, _ = run("sync")
-    assert tl.executed() == [
-        S,
-        S,
-        (0, 0),
-        (0, 1),
-        (0, 2),
-        (0, 3),
-        S,
-        S,
-        (1, 0),
-        (1, 1),
-        (1, 2),
-        (1, 3),
-    ]
+    assert tl.executed() == ticks("-- -- 0:0 0:1 0:2 0:3 -- -- 1:0 1:1 1:2 1:3")
     assert [(r.start_tick, r.end_tick) for r in tl.inferences] == [(0, 2), (6, 8)]
     assert (
         tl.stall_reasons[:2] == ["warmup", "warmup"] and tl.stall_reasons[6:8] == ["sync_wait"] * 2
@@ -49,45 +41,19 @@ def test_sync_timeline():
 
 def test_sync_zero_delay_never_stalls():
     tl, _, _ = run("sync", delay=0, ticks=9)
-    assert tl.executed() == [(0, 0), (0, 1), (0, 2), (0, 3), (1, 0), (1, 1), (1, 2), (1, 3), (2, 0)]
+    assert tl.executed() == ticks("0:0 0:1 0:2 0:3 1:0 1:1 1:2 1:3 2:0")
     assert tl.metrics()["stall_ticks"] == 0
 
 
 def test_naive_timeline_skips_the_first_delta_actions():
     tl, pol, _ = run("naive")
-    assert tl.executed() == [
-        S,
-        S,
-        (0, 2),
-        (0, 3),
-        (0, 4),
-        (0, 5),
-        (1, 2),
-        (1, 3),
-        (1, 4),
-        (1, 5),
-        (2, 2),
-        (2, 3),
-    ]
+    assert tl.executed() == ticks("-- -- 0:2 0:3 0:4 0:5 1:2 1:3 1:4 1:5 2:2 2:3")
     assert [(r.start_tick, r.end_tick) for r in tl.inferences] == [(0, 2), (4, 6), (8, 10)]
 
 
 def test_vlash_timeline_starts_each_chunk_at_index_zero():
     tl, _, _ = run("vlash")
-    assert tl.executed() == [
-        S,
-        S,
-        (0, 0),
-        (0, 1),
-        (0, 2),
-        (0, 3),
-        (1, 0),
-        (1, 1),
-        (1, 2),
-        (1, 3),
-        (2, 0),
-        (2, 1),
-    ]
+    assert tl.executed() == ticks("-- -- 0:0 0:1 0:2 0:3 1:0 1:1 1:2 1:3 2:0 2:1")
     assert [r.pending for r in tl.inferences] == [0, 2, 2]
 
 
@@ -126,7 +92,7 @@ def test_rtc_timeline_and_guidance():
 
 def test_back_to_back_trigger():
     tl, _, _ = run("vlash", trigger="back_to_back", ticks=8)
-    assert tl.executed() == [S, S, (0, 0), (0, 1), (1, 0), (1, 1), (2, 0), (2, 1)]
+    assert tl.executed() == ticks("-- -- 0:0 0:1 1:0 1:1 2:0 2:1")
     assert [r.start_tick for r in tl.inferences] == [0, 2, 4, 6]
 
 
