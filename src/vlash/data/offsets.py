@@ -1,0 +1,314 @@
+"""Offset datasets: (o_t, s_t+d, a_t+d : t+d+H) samples for VLASH fine-tuning.
+
+For sample t the observation (images, task) is the one at t, while the state and the
+action chunk are taken d steps later on the same episode::
+
+    frames   t    t+1   ...  t+d   t+d+1  ...  t+d+H-1
+    images   o_t
+    state                    s_t+d            (or a_t+d-1 when actions are absolute)
+    actions                  a_t+d  ....       a_t+d+H-1   (padded past the episode end)
+
+Single-offset mode draws d ~ U{0..Delta_max} per sample (d = 0 is plain fine-tuning);
+shared-observation mode returns all Delta_max+1 branches for one o_t, to be packed by
+`vlash.core.packing`. State and action reads are one fancy index over column tensors held
+in memory; images come from the frame source at t only.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass, field
+from typing import Any, Literal, Protocol
+
+import numpy as np
+import torch
+
+from vlash.core import features as _features
+
+IS_PAD = "action_is_pad"
+OFFSET = "offset"
+BRANCH_VALID = "branch_valid"
+
+
+@dataclass(frozen=True)
+class OffsetConfig:
+    """max_offset: Delta_max (inclusive). horizon: H. shared_observation: return all branches.
+    state_from: "state" reads s_t+d from the state column; "action" uses a_t+d-1 for d >= 1
+    (absolute actions whose recorded state lags the command) and the state column for d = 0."""
+
+    max_offset: int = 3
+    horizon: int = 50
+    shared_observation: bool = False
+    state_from: Literal["state", "action"] = "state"
+    state_key: str = _features.STATE
+    action_key: str = _features.ACTION
+
+    def __post_init__(self) -> None:
+        if self.max_offset < 0 or self.horizon < 1:
+            raise ValueError(f"need max_offset >= 0 and horizon >= 1, got {self}")
+        if self.state_from not in ("state", "action"):
+            raise ValueError(f"state_from must be 'state' or 'action', got {self.state_from!r}")
+
+    @property
+    def num_branches(self) -> int:
+        return self.max_offset + 1
+
+
+@dataclass(frozen=True)
+class OffsetIndices:
+    """Row indices for a batch of (t, d) pairs; all arrays share the leading shape of d."""
+
+    state_row: np.ndarray  # row to read the state from
+    state_from_action: np.ndarray  # bool: read that row of the action column instead
+    action_rows: np.ndarray  # [..., H]
+    action_is_pad: np.ndarray  # [..., H]
+    branch_valid: np.ndarray  # t + d is inside the episode
+
+
+def offset_indices(
+    t: np.ndarray,
+    delta: np.ndarray,
+    episode_end: np.ndarray,
+    horizon: int,
+    state_from: Literal["state", "action"] = "state",
+) -> OffsetIndices:
+    """Index arithmetic, vectorized. t, episode_end: global frame rows (end exclusive), shape
+    [M]; delta: [M] or [M, N]. Rows past the episode end repeat its last frame (as LeRobot
+    does) and are flagged as padding; a branch whose t + d is past the end is invalid."""
+    t = np.asarray(t, dtype=np.int64)
+    end = np.asarray(episode_end, dtype=np.int64)
+    delta = np.asarray(delta, dtype=np.int64)
+    if delta.ndim == 2:
+        t, end = t[:, None], end[:, None]
+    last = end - 1
+    start = t + delta
+    valid = start <= last
+    if state_from == "action":
+        from_action = delta >= 1
+        state_row = np.where(from_action, np.minimum(start - 1, last), np.minimum(start, last))
+    else:
+        from_action = np.zeros(delta.shape, dtype=bool)
+        state_row = np.minimum(start, last)
+    rows = start[..., None] + np.arange(horizon)
+    is_pad = rows > last[..., None]
+    rows = np.minimum(rows, last[..., None])
+    return OffsetIndices(state_row, from_action, rows, is_pad, valid)
+
+
+class FrameSource(Protocol):
+    """What an offset dataset reads from: state/action columns in memory, per-frame observations."""
+
+    @property
+    def state(self) -> torch.Tensor: ...  # [F, S]
+
+    @property
+    def action(self) -> torch.Tensor: ...  # [F, A]
+
+    @property
+    def episode_bounds(self) -> tuple[np.ndarray, np.ndarray]: ...  # starts, ends (exclusive)
+
+    def observation(self, row: int) -> dict[str, Any]: ...  # images + task at one frame
+
+    def stats(self) -> dict[str, dict[str, np.ndarray]]: ...
+
+
+@dataclass(frozen=True)
+class Trajectory:
+    """One in-memory episode. images: name -> [T, C, H, W] (or any per-frame array)."""
+
+    state: np.ndarray
+    action: np.ndarray
+    task: str = ""
+    images: Mapping[str, np.ndarray] = field(default_factory=dict)
+
+
+def _bounds_from_lengths(lengths: Sequence[int]) -> tuple[np.ndarray, np.ndarray]:
+    ends = np.cumsum(np.asarray(lengths, dtype=np.int64))
+    return ends - np.asarray(lengths, dtype=np.int64), ends
+
+
+def column_stats(x: torch.Tensor) -> dict[str, np.ndarray]:
+    """mean/std/min/max of a [F, D] column (the statistics LeRobot stores)."""
+    a = x.double().numpy()
+    return {"mean": a.mean(0), "std": a.std(0), "min": a.min(0), "max": a.max(0)}
+
+
+class TrajectorySource:
+    """Frame source over in-memory trajectories (tests, benchmarks, simulated data)."""
+
+    def __init__(self, trajectories: Sequence[Trajectory], state_key: str = _features.STATE):
+        if not trajectories:
+            raise ValueError("no trajectories")
+        for i, tr in enumerate(trajectories):
+            if tr.state is None:
+                raise ValueError(f"trajectory {i} has no '{state_key}'")
+            if len(tr.state) != len(tr.action):
+                raise ValueError(
+                    f"trajectory {i}: {len(tr.state)} states vs {len(tr.action)} actions"
+                )
+        self._state = torch.as_tensor(
+            np.concatenate([t.state for t in trajectories]), dtype=torch.float32
+        )
+        self._action = torch.as_tensor(
+            np.concatenate([t.action for t in trajectories]), dtype=torch.float32
+        )
+        self._bounds = _bounds_from_lengths([len(t.state) for t in trajectories])
+        names = sorted(trajectories[0].images)
+        self._images = {
+            n: torch.as_tensor(np.concatenate([np.asarray(t.images[n]) for t in trajectories]))
+            for n in names
+        }
+        self._tasks = [t.task for t in trajectories]
+        self._episode_of_row = np.repeat(
+            np.arange(len(trajectories)), np.diff(np.r_[0, self._bounds[1]])
+        )
+
+    @property
+    def state(self) -> torch.Tensor:
+        return self._state
+
+    @property
+    def action(self) -> torch.Tensor:
+        return self._action
+
+    @property
+    def episode_bounds(self) -> tuple[np.ndarray, np.ndarray]:
+        return self._bounds
+
+    def observation(self, row: int) -> dict[str, Any]:
+        obs: dict[str, Any] = {n: im[row] for n, im in self._images.items()}
+        obs[_features.TASK] = self._tasks[int(self._episode_of_row[row])]
+        return obs
+
+    def stats(self) -> dict[str, dict[str, np.ndarray]]:
+        return {
+            _features.STATE: column_stats(self._state),
+            _features.ACTION: column_stats(self._action),
+        }
+
+
+class LeRobotSource:
+    """Frame source over a LeRobotDataset v3.0. State and action columns are read once into
+    tensors; images and the task come from LeRobot's own `__getitem__` at frame t."""
+
+    def __init__(
+        self, dataset: Any, state_key: str = _features.STATE, action_key: str = _features.ACTION
+    ):
+        feats = dataset.features
+        for key in (state_key, action_key):
+            if key not in feats:
+                raise ValueError(
+                    f"dataset {getattr(dataset, 'repo_id', '?')} has no '{key}' feature; "
+                    f"available: {sorted(feats)}"
+                )
+        self.dataset = dataset
+        self._state_key, self._action_key = state_key, action_key
+        hf = dataset.hf_dataset.with_format("torch")
+        cols = hf.select_columns([state_key, action_key, "episode_index"])[:]  # one bulk read
+        self._state = cols[state_key].to(torch.float32).reshape(len(hf), -1)
+        self._action = cols[action_key].to(torch.float32).reshape(len(hf), -1)
+        ep = cols["episode_index"].numpy().reshape(-1)
+        change = np.flatnonzero(np.diff(ep)) + 1
+        starts = np.r_[0, change].astype(np.int64)
+        ends = np.r_[change, len(ep)].astype(np.int64)
+        self._bounds = (starts, ends)
+
+    @classmethod
+    def from_repo(cls, repo_id: str, root: str | None = None, **kwargs: Any) -> LeRobotSource:
+        """Load with LeRobot's own code (local root, or the hub cache)."""
+        from lerobot.datasets.lerobot_dataset import LeRobotDataset
+
+        return cls(LeRobotDataset(repo_id, root=root, **kwargs))
+
+    @property
+    def state(self) -> torch.Tensor:
+        return self._state
+
+    @property
+    def action(self) -> torch.Tensor:
+        return self._action
+
+    @property
+    def episode_bounds(self) -> tuple[np.ndarray, np.ndarray]:
+        return self._bounds
+
+    def observation(self, row: int) -> dict[str, Any]:
+        item = self.dataset[row]
+        skip = {self._state_key, self._action_key}
+        return {k: v for k, v in item.items() if k not in skip and not k.endswith("_is_pad")}
+
+    def stats(self) -> dict[str, dict[str, np.ndarray]]:
+        stats = getattr(self.dataset.meta, "stats", None) or {}
+        out = {}
+        for key, col in ((_features.STATE, self._state_key), (_features.ACTION, self._action_key)):
+            s = stats.get(col)
+            out[key] = (
+                {k: np.asarray(s[k], dtype=np.float64) for k in ("mean", "std", "min", "max")}
+                if s is not None
+                else column_stats(self._state if key == _features.STATE else self._action)
+            )
+        return out
+
+
+class OffsetDataset(torch.utils.data.Dataset):
+    """Map-style dataset of offset samples (one per frame). Offsets are drawn from an RNG
+    seeded by (seed, epoch, index), so a resumed run sees the same samples; call
+    `set_epoch` each epoch for fresh offsets."""
+
+    def __init__(self, source: FrameSource, config: OffsetConfig, seed: int = 0):
+        self.source, self.config, self.seed = source, config, seed
+        self.epoch = 0
+        starts, ends = source.episode_bounds
+        shortest = int((ends - starts).min())
+        if config.max_offset >= shortest:
+            raise ValueError(
+                f"max_offset={config.max_offset} must be smaller than the shortest episode "
+                f"({shortest} frames)"
+            )
+        if config.state_from == "action" and source.state.shape[1] != source.action.shape[1]:
+            raise ValueError(
+                f"state_from='action' needs state and action in the same space, but state dim "
+                f"{source.state.shape[1]} != action dim {source.action.shape[1]}"
+            )
+        self._episode_end = np.repeat(ends, ends - starts)
+
+    def __len__(self) -> int:
+        return len(self._episode_end)
+
+    def set_epoch(self, epoch: int) -> None:
+        self.epoch = epoch
+
+    def draw_offset(self, index: int) -> int:
+        rng = np.random.default_rng((self.seed, self.epoch, index))
+        return int(rng.integers(0, self.config.max_offset + 1))
+
+    def read(self, t: np.ndarray, delta: np.ndarray) -> dict[str, torch.Tensor]:
+        """State, chunk, padding and validity for frames t [M] and offsets [M] or [M, N]."""
+        idx = offset_indices(
+            t, delta, self._episode_end[np.asarray(t)], self.config.horizon, self.config.state_from
+        )
+        row = torch.as_tensor(idx.state_row)
+        state = self.source.state[row]
+        if idx.state_from_action.any():
+            use = torch.as_tensor(idx.state_from_action)
+            state = torch.where(use[..., None], self.source.action[row], state)
+        return {
+            _features.STATE: state,
+            _features.ACTION: self.source.action[torch.as_tensor(idx.action_rows)],
+            IS_PAD: torch.as_tensor(idx.action_is_pad),
+            BRANCH_VALID: torch.as_tensor(idx.branch_valid),
+            OFFSET: torch.as_tensor(delta, dtype=torch.long),
+        }
+
+    def __getitem__(self, index: int) -> dict[str, Any]:
+        if self.config.shared_observation:
+            delta = np.arange(self.config.num_branches)[None]
+        else:
+            delta = np.array([self.draw_offset(index)])
+        out = {k: v[0] for k, v in self.read(np.array([index]), delta).items()}
+        out.update(self.source.observation(index))
+        return out
+
+    def stats(self) -> dict[str, dict[str, np.ndarray]]:
+        """Normalization statistics of state and action (saved with checkpoints)."""
+        return self.source.stats()

@@ -1,0 +1,448 @@
+"""LeRobot policies (pi0, pi0.5, SmolVLA) for offset and shared-observation fine-tuning.
+
+Nothing in LeRobot is edited or patched: `Pi0Backbone` calls PI0Pytorch's own prefix/suffix
+embedding and its PaliGemma-with-expert transformer, and hands them the packed sequence of
+`vlash.policies.packed_flow` (one observation prefix, N offset branches, a boolean block
+mask converted to the additive [B, 1, L, L] form LeRobot's eager attention takes, shared
+branch position ids). LeRobot's pi0 uses the mirrored flow time (s = 1 - t, velocity
+eps - a); the conversion happens here, at the edge.
+
+Loading goes through LeRobot: `PI0Policy.from_pretrained(path_or_repo_id)` and
+`make_pre_post_processors` (normalization and tokenization as LeRobot does it).
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+import torch
+from torch import Tensor, nn
+
+from vlash.core import features as _features
+from vlash.data import offsets as _offsets
+from vlash.policies import packed_flow as _packed_flow
+
+OBS_LANGUAGE_TOKENS = "observation.language.tokens"
+OBS_LANGUAGE_ATTENTION_MASK = "observation.language.attention_mask"
+_PASSTHROUGH = (_offsets.IS_PAD, _offsets.BRANCH_VALID, _offsets.OFFSET)
+
+
+class Pi0Backbone:
+    """`PrefixSuffixBackbone` over LeRobot's PI0Pytorch (``policy.model``)."""
+
+    def __init__(self, model: nn.Module):
+        self.model = model
+
+    def embed_prefix(
+        self, observation: tuple[list[Tensor], list[Tensor], Tensor, Tensor]
+    ) -> tuple[Tensor, Tensor]:
+        images, img_masks, lang_tokens, lang_masks = observation
+        embs, pad_masks, _ = self.model.embed_prefix(images, img_masks, lang_tokens, lang_masks)
+        return embs, pad_masks
+
+    def embed_suffix(self, state: Tensor, x_t: Tensor, t: Tensor) -> tuple[Tensor, Tensor]:
+        from lerobot.policies.common.vla_utils import make_att_2d_masks
+
+        embs, pad_masks, att_masks, _ = self.model.embed_suffix(state, x_t, 1.0 - t)
+        intra = make_att_2d_masks(pad_masks[:1], att_masks[:1])[0]
+        return embs, intra.bool()
+
+    def _dtype(self) -> torch.dtype:
+        lm = self.model.paligemma_with_expert.paligemma.model.language_model
+        return lm.layers[0].self_attn.q_proj.weight.dtype
+
+    def transformer(
+        self, prefix: Tensor, suffix: Tensor, mask: Tensor, position_ids: Tensor
+    ) -> Tensor:
+        from lerobot.policies.common.vla_utils import prepare_attention_masks_4d
+
+        dtype = self._dtype()
+        if dtype == torch.bfloat16:
+            prefix, suffix = prefix.to(dtype), suffix.to(dtype)
+        mask_4d = prepare_attention_masks_4d(mask)  # [B, 1, L, L], broadcast over heads
+        (_, suffix_out), _ = self.model.paligemma_with_expert.forward(
+            attention_mask=mask_4d,
+            position_ids=position_ids,
+            past_key_values=None,
+            inputs_embeds=[prefix, suffix],
+            use_cache=False,
+            adarms_cond=[None, None],
+        )
+        return suffix_out
+
+    def velocity(self, suffix_out: Tensor) -> Tensor:
+        h = self.model.config.chunk_size
+        return -self.model.action_out_proj(suffix_out[:, -h:].to(torch.float32))
+
+
+class SmolVLABackbone:
+    """Packed shared-observation velocity for LeRobot's SmolVLA (``policy.model``).
+
+    SmolVLA keeps the state as the last token of the VLM stream and the actions in the expert
+    stream, so a branch's tokens are split across streams::
+
+        VLM stream:    [ images, language | s_0, s_1, ..., s_N-1 ]
+        expert stream: [ A_0 | A_1 | ... | A_N-1 ]
+
+    `packing.segment_mask` gives the same rule as the contiguous layout (prefix sees prefix;
+    a branch token sees the prefix and its own branch, with SmolVLA's causal levels inside);
+    each s_i sits at position P and A_i at P+1.., exactly where a lone example puts them.
+    """
+
+    def __init__(self, model: nn.Module):
+        self.model = model
+
+    def __call__(self, observation: tuple, state: Tensor, x_t: Tensor, t: Tensor) -> Tensor:
+        from vlash.core import packing as _packing
+
+        images, img_masks, lang_tokens, lang_masks = observation
+        if getattr(self.model, "prefix_length", -1) > 0:
+            raise NotImplementedError("packed SmolVLA needs prefix_length <= 0 (no prefix padding)")
+        b, n = state.shape[:2]
+        h = x_t.shape[2]
+        # a [B, N, S] state embeds as N state tokens after the language (SmolVLA's own code)
+        vlm, vlm_valid, _ = self.model.embed_prefix(
+            images, img_masks, lang_tokens, lang_masks, state=state
+        )
+        p = vlm.shape[1] - n
+        expert, _, _ = self.model.embed_suffix(x_t.flatten(0, 1), (1.0 - t).flatten(0, 1))
+        expert = expert.reshape(b, n * h, -1)
+        dev = vlm.device
+        branch = torch.arange(n, device=dev)
+        segments = torch.cat(
+            [torch.full((p,), -1, device=dev), branch, branch.repeat_interleave(h)]
+        )
+        levels = torch.cat(
+            [torch.zeros(p, dtype=torch.long, device=dev), torch.ones(n, dtype=torch.long, device=dev),
+             (2 + torch.arange(h, device=dev)).repeat(n)]
+        )  # fmt: skip
+        valid = torch.cat(
+            [vlm_valid.bool(), torch.ones(b, n * h, dtype=torch.bool, device=dev)], dim=1
+        )
+        mask = _packing.segment_mask(segments, levels, valid)
+        start = vlm_valid[:, :p].long().sum(dim=1, keepdim=True)
+        prefix_pos = (vlm_valid[:, :p].long().cumsum(dim=1) - 1).clamp_min(0)
+        pos = torch.cat(
+            [
+                prefix_pos,
+                start.expand(b, n),
+                start + 1 + torch.arange(h, device=dev).repeat(n)[None],
+            ],
+            dim=1,
+        )
+        (_, out), _ = self.model.vlm_with_expert.forward(
+            attention_mask=mask,
+            position_ids=pos,
+            past_key_values=None,
+            inputs_embeds=[vlm, expert],
+            use_cache=False,
+        )
+        v = -self.model.action_out_proj(out.to(torch.float32))
+        return v.reshape(b, n, h, -1)
+
+
+class Pi05Backbone:
+    """Packed shared-observation velocity for LeRobot's pi0.5 (``policy.model``).
+
+    pi0.5 conditions its action expert on the flow time through adaRMS norms, one condition
+    per sequence, so the N branches cannot share one packed sequence with their own times.
+    Instead the prefix is encoded once (its keys/values cached, with gradients), and the
+    branches are folded into the batch, each attending [cached prefix | itself]: the same
+    attention as the block mask, computed without the masked blocks.
+
+    pi0.5 writes the state into the prompt; the prompt (tokenized by LeRobot's processor) is
+    the shared observation and carries s_t. The offset state s_t+d reaches the expert through
+    the authors' optional zero-initialized state projection, added to the adaRMS condition
+    (zero at initialization, so the pretrained model's outputs are unchanged).
+    """
+
+    def __init__(self, model: nn.Module, state_projection: nn.Linear | None = None):
+        self.model = model
+        self.state_projection = state_projection
+
+    def __call__(self, observation: tuple, state: Tensor, x_t: Tensor, t: Tensor) -> Tensor:
+        from lerobot.policies.common.vla_utils import make_att_2d_masks, prepare_attention_masks_4d
+        from transformers import DynamicCache
+
+        images, img_masks, tokens, masks = observation
+        b, n, h = state.shape[0], state.shape[1], x_t.shape[2]
+        pwe = self.model.paligemma_with_expert
+        prefix, p_valid, p_att = self.model.embed_prefix(images, img_masks, tokens, masks)
+        p_pos = torch.cumsum(p_valid, dim=1) - 1
+        _, cache = pwe.forward(
+            attention_mask=prepare_attention_masks_4d(make_att_2d_masks(p_valid, p_att)),
+            position_ids=p_pos,
+            past_key_values=None,
+            inputs_embeds=[prefix, None],
+            use_cache=True,
+        )
+        cache = DynamicCache(
+            tuple(
+                (k.repeat_interleave(n, dim=0), v.repeat_interleave(n, dim=0), sw)
+                for k, v, sw in cache
+            )
+        )
+        suffix, s_valid, s_att, cond = self.model.embed_suffix(
+            x_t.flatten(0, 1), (1.0 - t).flatten(0, 1)
+        )
+        if self.state_projection is not None:
+            cond = cond + self.state_projection(state.flatten(0, 1).to(cond.dtype))
+        pv = p_valid.repeat_interleave(n, dim=0)
+        mask = torch.cat(
+            [pv[:, None, :].expand(-1, h, -1), make_att_2d_masks(s_valid, s_att)], dim=2
+        )
+        pos = pv.sum(dim=-1, keepdim=True) + torch.cumsum(s_valid, dim=1) - 1
+        (_, out), _ = pwe.forward(
+            attention_mask=prepare_attention_masks_4d(mask),
+            position_ids=pos,
+            past_key_values=cache,
+            inputs_embeds=[None, suffix.to(prefix.dtype)],
+            use_cache=False,
+            adarms_cond=[None, cond],
+        )
+        v = -self.model.action_out_proj(out[:, -h:].to(torch.float32))
+        return v.reshape(b, n, h, -1)
+
+
+def zero_state_projection(policy: nn.Module) -> nn.Linear:
+    """The optional pi0.5 state projection: max_state_dim -> expert width, zero-initialized."""
+    width = policy.model.action_in_proj.out_features
+    proj = nn.Linear(policy.config.max_state_dim, width)
+    nn.init.zeros_(proj.weight)
+    nn.init.zeros_(proj.bias)
+    return proj
+
+
+def _pad_last(x: Tensor, dim: int) -> Tensor:
+    return x if x.shape[-1] >= dim else torch.nn.functional.pad(x, (0, dim - x.shape[-1]))
+
+
+class LeRobotTrainable(nn.Module):
+    """A LeRobot pi0, pi0.5 or SmolVLA policy as a vlash trainable module: `forward(batch, seed)`
+    returns the packed shared-observation flow loss (the plain loss for single-offset batches).
+
+    preprocessor: LeRobot's policy preprocessor (normalization + tokenization); None when the
+    batch already carries normalized tensors and language tokens (tests).
+    """
+
+    def __init__(
+        self,
+        policy: nn.Module,
+        preprocessor: Any = None,
+        postprocessor: Any = None,
+        *,
+        pi05_state_projection: bool = False,
+    ):
+        super().__init__()
+        self.policy = policy  # possibly PEFT-wrapped; adapters live inside `base`'s modules
+        self.preprocessor = preprocessor
+        self.postprocessor = postprocessor
+        base = policy.get_base_model() if hasattr(policy, "get_base_model") else policy
+        self._base = [base]  # a list, so the module is not registered twice
+        kind = type(base).__name__
+        if kind == "PI0Policy":
+            self.backbone: Any = Pi0Backbone(base.model)
+        elif kind == "SmolVLAPolicy":
+            self.backbone = SmolVLABackbone(base.model)
+        elif kind == "PI05Policy":
+            self.state_projection = zero_state_projection(base) if pi05_state_projection else None
+            self.backbone = Pi05Backbone(base.model, self.state_projection)
+        else:
+            raise NotImplementedError(
+                f"no packed adapter for {kind}; available: PI0Policy, PI05Policy, SmolVLAPolicy"
+            )
+
+    @property
+    def base(self) -> nn.Module:
+        return self._base[0]
+
+    def inputs(self, batch: dict[str, Any]) -> dict[str, Any]:
+        """Raw (or preprocessed) offset batch -> observation tuple, state, actions and masks."""
+        keep = {k: batch[k] for k in _PASSTHROUGH if k in batch}
+        branch_state = torch.as_tensor(batch[_features.STATE])
+        if self.preprocessor is not None:
+            batch = dict(batch)
+            if isinstance(self.backbone, Pi05Backbone) and branch_state.dim() == 3:
+                batch[_features.STATE] = branch_state[:, 0]  # the prompt carries s_t (offset 0)
+            batch = self.preprocessor(batch)
+            if isinstance(self.backbone, Pi05Backbone) and branch_state.dim() == 3:
+                batch[_features.STATE] = self._normalize_state(branch_state)
+        cfg = self.base.config
+        prep = getattr(self.base, "_preprocess_images", None) or self.base.prepare_images
+        images, img_masks = prep(batch)  # LeRobot's own image path
+        device = images[0].device
+        state = _pad_last(
+            torch.as_tensor(batch[_features.STATE]).float().to(device), cfg.max_state_dim
+        )
+        actions = torch.as_tensor(batch[_features.ACTION]).float().to(device)
+        single = actions.dim() == 3
+        action_dim = actions.shape[-1]
+        actions = _pad_last(actions, cfg.max_action_dim)
+        if single:
+            state, actions = state[:, None], actions[:, None]
+        out = {
+            "observation": (
+                images,
+                img_masks,
+                batch[OBS_LANGUAGE_TOKENS].to(device),
+                batch[OBS_LANGUAGE_ATTENTION_MASK].to(device).bool(),
+            ),
+            "state": state,
+            "actions": actions,
+            "dim_mask": torch.arange(cfg.max_action_dim, device=device) < action_dim,
+        }
+        if _offsets.IS_PAD in keep:
+            out["action_is_pad"] = (
+                torch.as_tensor(keep[_offsets.IS_PAD]).bool().to(device).reshape(actions.shape[:3])
+            )
+        if _offsets.BRANCH_VALID in keep:
+            out["branch_valid"] = (
+                torch.as_tensor(keep[_offsets.BRANCH_VALID])
+                .bool()
+                .to(device)
+                .reshape(actions.shape[:2])
+            )
+        return out
+
+    def flow_loss(
+        self,
+        batch: dict[str, Any],
+        noise: Tensor | None = None,
+        time: Tensor | None = None,
+        generator=None,
+    ):
+        x = self.inputs(batch)
+        return _packed_flow.packed_flow_loss(
+            self.backbone,
+            x["observation"],
+            x["state"],
+            x["actions"],
+            noise=noise,
+            time=time,
+            action_is_pad=x.get("action_is_pad"),
+            branch_valid=x.get("branch_valid"),
+            dim_mask=x["dim_mask"],
+            generator=generator,
+        )
+
+    def forward(self, batch: dict[str, Any], seed: int) -> dict[str, Tensor]:
+        device = next(self.policy.parameters()).device
+        g = torch.Generator(device=device).manual_seed(seed)
+        out = self.flow_loss(batch, generator=g)
+        return {"loss": out.loss, "valid_branches": out.valid.sum()}
+
+    def export(self, directory: Path) -> None:
+        """LeRobot's checkpoint layout (config.json + model.safetensors + processors)."""
+        from vlash.training import lora as _lora
+
+        policy = _lora.merged_copy(self.policy)
+        policy.save_pretrained(str(directory))
+        for proc in (self.preprocessor, self.postprocessor):
+            if proc is not None:
+                proc.save_pretrained(str(directory))
+        if _lora.is_lora(self.policy):
+            _lora.save_adapters(self.policy, directory / "adapter")
+        if getattr(self, "state_projection", None) is not None:
+            import safetensors.torch
+
+            proj = {
+                k: v.detach().cpu().contiguous()
+                for k, v in self.state_projection.state_dict().items()
+            }
+            safetensors.torch.save_file(proj, str(directory / "vlash_state_projection.safetensors"))
+
+
+_POLICY_CLASSES = {
+    "pi0": ("lerobot.policies.pi0.modeling_pi0", "PI0Policy"),
+    "smolvla": ("lerobot.policies.smolvla.modeling_smolvla", "SmolVLAPolicy"),
+    "pi05": ("lerobot.policies.pi05.modeling_pi05", "PI05Policy"),
+}
+
+
+def load_policy(
+    policy_type: str, pretrained_path: str, dataset_stats: dict | None = None
+) -> tuple[nn.Module, Any, Any]:
+    """Policy + pre/post-processors through LeRobot's own loading code (local dir or hub id)."""
+    import importlib
+
+    from lerobot.policies.factory import make_pre_post_processors
+
+    if policy_type not in _POLICY_CLASSES:
+        raise NotImplementedError(
+            f"policy type {policy_type!r} has no vlash adapter yet; available: {sorted(_POLICY_CLASSES)}"
+        )
+    module, name = _POLICY_CLASSES[policy_type]
+    cls = getattr(importlib.import_module(module), name)
+    policy = cls.from_pretrained(pretrained_path)
+    overrides = {"normalizer_processor": {"stats": dataset_stats}} if dataset_stats else {}
+    pre, post = make_pre_post_processors(
+        policy.config, pretrained_path=pretrained_path, preprocessor_overrides=overrides
+    )
+    return policy, pre, post
+
+
+def build_trainable(cfg: Any, dataset: _offsets.OffsetDataset) -> nn.Module:
+    """Trainer entry point for LeRobot policy types (pretrained_path is required)."""
+    p = cfg.policy
+    if not p.pretrained_path:
+        raise ValueError(f"policy.pretrained_path is required for policy.type={p.type}")
+    stats = {k: {s: torch.as_tensor(v) for s, v in d.items()} for k, d in dataset.stats().items()}
+    policy, pre, post = load_policy(p.type, p.pretrained_path, stats)
+    if policy.config.chunk_size != dataset.config.horizon:
+        raise ValueError(
+            f"dataset horizon {dataset.config.horizon} != policy chunk_size {policy.config.chunk_size}; "
+            "set policy.horizon to the policy's chunk size"
+        )
+    if cfg.lora.enabled:
+        from vlash.training import lora as _lora
+
+        policy = _lora.apply_lora(policy, cfg.lora)
+    module = LeRobotTrainable(policy, pre, post, pi05_state_projection=p.pi05_state_projection)
+    module.state_stats = {k: v.float() for k, v in stats[_features.STATE].items()}
+    return module
+
+
+class LeRobotChunkPolicy:
+    """`ChunkPolicy` around a LeRobot policy for the engine: LeRobot's preprocessor, its
+    `predict_action_chunk`, and its postprocessor (unnormalization). The engine decides which
+    state (current or rolled forward) is under ``observation.state``. No RTC here: LeRobot's
+    RTC skips the real VJP (see the project notes), so `supports_rtc` is False."""
+
+    def __init__(self, policy: nn.Module, preprocessor: Any, postprocessor: Any, action_space: Any):
+        self.policy = policy.eval()
+        self.preprocessor, self.postprocessor = preprocessor, postprocessor
+        self._action_space = action_space
+
+    @property
+    def horizon(self) -> int:
+        return int(self.policy.config.chunk_size)
+
+    @property
+    def action_space(self) -> Any:
+        return self._action_space
+
+    @property
+    def supports_rtc(self) -> bool:
+        return False
+
+    def infer(self, observation: Any, rtc: Any = None) -> Any:
+        import numpy as np
+
+        if rtc is not None:
+            raise NotImplementedError("LeRobotChunkPolicy does not run RTC guidance")
+        batch: dict[str, Any] = {}
+        for key, value in observation.items():
+            if key == _features.TASK:
+                batch[key] = [value] if isinstance(value, str) else list(value)
+                continue
+            x = torch.as_tensor(np.asarray(value))
+            if key.startswith(_features.IMAGES_PREFIX) and x.dtype == torch.uint8:
+                x = x.permute(0, 3, 1, 2).float() / 255.0 if x.shape[-1] == 3 else x.float() / 255.0
+            batch[key] = x.float()
+        if _features.TASK in batch and len(batch[_features.TASK]) == 1:
+            batch[_features.TASK] = batch[_features.TASK] * int(batch[_features.STATE].shape[0])
+        with torch.no_grad():
+            chunk = self.policy.predict_action_chunk(self.preprocessor(batch))
+            chunk = self.postprocessor(chunk)
+        return torch.as_tensor(chunk).float().cpu().numpy().astype(np.float64)

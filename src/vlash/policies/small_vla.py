@@ -1,0 +1,483 @@
+"""A small vision-language-action flow policy that trains and runs on a CPU.
+
+pi0 in miniature: a patch encoder turns each camera image into image tokens, a byte
+tokenizer turns the task into language tokens (together: the observation prefix), and each
+suffix branch is one state token followed by H noisy action tokens carrying the flow time.
+One transformer attends over ``[prefix | branch_0 | ... | branch_N-1]`` with the packing
+mask of `vlash.core.packing`, so shared-observation training (N = Delta_max + 1 branches
+per observation) and plain training (N = 1) are the same forward. Sampling encodes the
+prefix once, caches its keys/values, and integrates the flow with Euler steps.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from collections.abc import Callable, Mapping, Sequence
+from dataclasses import asdict, dataclass
+from pathlib import Path
+from typing import Any, Literal
+
+import numpy as np
+import safetensors.torch
+import torch
+import torch.nn.functional as F
+from torch import Tensor, nn
+
+from vlash.core import features as _features
+from vlash.core import flow as _flow
+from vlash.core import packing as _packing
+from vlash.core.action_space import ActionSpace
+from vlash.policies.base import Observation, RTCGuidance
+
+
+@dataclass(frozen=True)
+class SmallVLAConfig:
+    """Sizes of the small VLA. attention: "packed" skips masked blocks (fast), "mask" runs
+    SDPA with the boolean block mask (the reference path; both give the same result)."""
+
+    state_dim: int = 2
+    action_dim: int = 2
+    horizon: int = 8
+    num_cameras: int = 1
+    image_size: int = 32
+    patch_size: int = 8
+    max_text_len: int = 16
+    width: int = 64
+    depth: int = 2
+    heads: int = 4
+    mlp_ratio: int = 4
+    num_steps: int = 10
+    max_positions: int = 1024
+    attention: Literal["packed", "mask"] = "packed"
+
+    @property
+    def num_image_tokens(self) -> int:
+        return self.num_cameras * (self.image_size // self.patch_size) ** 2
+
+    @property
+    def prefix_len(self) -> int:
+        return self.num_image_tokens + self.max_text_len
+
+    @property
+    def branch_len(self) -> int:
+        return 1 + self.horizon
+
+
+class ByteTokenizer:
+    """UTF-8 bytes + 1 (0 is padding), truncated or padded to max_len. Dependency-free."""
+
+    vocab_size = 257
+
+    def __init__(self, max_len: int):
+        self.max_len = max_len
+
+    def __call__(self, texts: Sequence[str]) -> tuple[Tensor, Tensor]:
+        ids = torch.zeros(len(texts), self.max_len, dtype=torch.long)
+        for i, text in enumerate(texts):
+            b = list(text.encode("utf-8"))[: self.max_len]
+            ids[i, : len(b)] = torch.tensor(b, dtype=torch.long) + 1
+        return ids, ids > 0
+
+
+def time_embedding(
+    t: Tensor, dim: int, min_period: float = 4e-3, max_period: float = 4.0
+) -> Tensor:
+    """Sinusoidal embedding of flow times t [...] -> [..., dim] (pi0's periods)."""
+    frac = torch.linspace(0.0, 1.0, dim // 2, dtype=torch.float32, device=t.device)
+    period = min_period * (max_period / min_period) ** frac
+    ang = t[..., None].float() * (2 * math.pi / period)
+    return torch.cat([torch.sin(ang), torch.cos(ang)], dim=-1)
+
+
+AttnFn = Callable[[int, Tensor, Tensor, Tensor], Tensor]
+"""(layer, q, k, v) -> attention output, all [B, heads, L, Dh]."""
+
+
+class Block(nn.Module):
+    """Pre-LayerNorm transformer block whose attention is supplied by the caller."""
+
+    def __init__(self, width: int, heads: int, mlp_ratio: int):
+        super().__init__()
+        self.heads = heads
+        self.ln1, self.ln2 = nn.LayerNorm(width), nn.LayerNorm(width)
+        self.qkv = nn.Linear(width, 3 * width)
+        self.proj = nn.Linear(width, width)
+        self.mlp = nn.Sequential(
+            nn.Linear(width, mlp_ratio * width), nn.GELU(), nn.Linear(mlp_ratio * width, width)
+        )
+
+    def forward(self, x: Tensor, layer: int, attn: AttnFn) -> Tensor:
+        b, L, d = x.shape
+        q, k, v = (
+            self.qkv(self.ln1(x))
+            .reshape(b, L, 3, self.heads, d // self.heads)
+            .permute(2, 0, 3, 1, 4)
+        )
+        a = attn(layer, q, k, v).transpose(1, 2).reshape(b, L, d)
+        x = x + self.proj(a)
+        return x + self.mlp(self.ln2(x))
+
+
+class SmallVLA(nn.Module):
+    """The network. Inputs are already normalized; see `SmallVLAPolicy` for raw observations."""
+
+    def __init__(self, config: SmallVLAConfig):
+        super().__init__()
+        c = self.config = config
+        if c.width % c.heads or (c.width // c.heads) % 2:
+            raise ValueError("width must split into an even head dim")
+        self.tokenizer = ByteTokenizer(c.max_text_len)
+        self.patch = nn.Conv2d(3, c.width, c.patch_size, stride=c.patch_size)
+        self.camera = nn.Parameter(torch.zeros(c.num_cameras, 1, c.width))
+        self.text = nn.Embedding(ByteTokenizer.vocab_size, c.width)
+        self.state_in = nn.Linear(c.state_dim, c.width)
+        self.action_in = nn.Linear(c.action_dim, c.width)
+        self.action_time = nn.Sequential(
+            nn.Linear(2 * c.width, c.width), nn.SiLU(), nn.Linear(c.width, c.width)
+        )
+        self.pos = nn.Embedding(c.max_positions, c.width)
+        self.blocks = nn.ModuleList(Block(c.width, c.heads, c.mlp_ratio) for _ in range(c.depth))
+        self.ln_out = nn.LayerNorm(c.width)
+        self.action_out = nn.Linear(c.width, c.action_dim)
+        nn.init.normal_(self.pos.weight, std=0.02)
+
+    # ---- embeddings ---------------------------------------------------------------------
+    def embed_prefix(
+        self, images: Tensor, text_ids: Tensor, text_valid: Tensor
+    ) -> tuple[Tensor, Tensor]:
+        """images [B, cams, 3, h, w] in [0, 1]; text [B, T] -> tokens [B, P, D], valid [B, P]."""
+        b, cams = images.shape[:2]
+        if cams != self.config.num_cameras:
+            raise ValueError(f"expected {self.config.num_cameras} cameras, got {cams}")
+        x = self.patch(images.flatten(0, 1) * 2.0 - 1.0).flatten(2).transpose(1, 2)
+        x = (x.reshape(b, cams, -1, x.shape[-1]) + self.camera).flatten(1, 2)
+        tokens = torch.cat([x, self.text(text_ids)], dim=1)
+        valid = torch.cat(
+            [torch.ones(b, x.shape[1], dtype=torch.bool, device=x.device), text_valid], dim=1
+        )
+        return tokens, valid
+
+    def embed_branches(self, state: Tensor, x_t: Tensor, t: Tensor) -> Tensor:
+        """state [B, N, S], noisy actions [B, N, H, A], time [B, N] -> [B, N, 1 + H, D]."""
+        s = self.state_in(state)[:, :, None]
+        a = self.action_in(x_t)
+        te = time_embedding(t, self.config.width)[:, :, None].expand_as(a)
+        a = self.action_time(torch.cat([a, te], dim=-1))
+        return torch.cat([s, a], dim=2)
+
+    def _positions(self, layout: _packing.PackedLayout, prefix_valid: Tensor) -> Tensor:
+        return self.pos(_packing.position_ids(layout, prefix_valid=prefix_valid))
+
+    # ---- training -----------------------------------------------------------------------
+    def velocity(self, prefix: Tensor, prefix_valid: Tensor, branches: Tensor) -> Tensor:
+        """Packed forward: prefix [B, P, D], branches [B, N, S, D] -> velocity [B, N, H, A]."""
+        layout = _packing.PackedLayout(prefix.shape[1], branches.shape[2], branches.shape[1])
+        x = _packing.pack(prefix, branches) + self._positions(layout, prefix_valid)
+        if self.config.attention == "packed":
+
+            def attn(_layer: int, q: Tensor, k: Tensor, v: Tensor) -> Tensor:
+                return _packing.packed_attention(q, k, v, layout, prefix_valid=prefix_valid)
+
+        else:
+            mask = _packing.block_mask(layout, prefix_valid=prefix_valid)[:, None]
+
+            def attn(_layer: int, q: Tensor, k: Tensor, v: Tensor) -> Tensor:
+                return F.scaled_dot_product_attention(q, k, v, attn_mask=mask)
+
+        for i, blk in enumerate(self.blocks):
+            x = blk(x, i, attn)
+        _, out = _packing.unpack(self.ln_out(x), layout)
+        return self.action_out(out[:, :, 1:])
+
+    def loss(
+        self,
+        batch: Mapping[str, Tensor],
+        noise: Tensor | None = None,
+        time: Tensor | None = None,
+        generator: torch.Generator | None = None,
+    ) -> _flow.FlowLoss:
+        """Flow-matching loss on a prepared batch (see `prepare_batch`): images, text ids,
+        state [B, N, S], actions [B, N, H, A], padding [B, N, H], branch_valid [B, N].
+        Each branch gets its own noise and time; the loss is the mean over valid branches."""
+        actions = batch[_features.ACTION]
+        if noise is None:
+            noise = torch.randn(
+                actions.shape, generator=generator, dtype=actions.dtype, device=actions.device
+            )
+        if time is None:
+            time = _flow.sample_time(actions.shape[:2], generator=generator, device=actions.device)
+        prefix, pv = self.embed_prefix(batch["images"], batch["text_ids"], batch["text_valid"])
+        x_t = _flow.interpolate(actions, noise, time)
+        v = self.velocity(prefix, pv, self.embed_branches(batch[_features.STATE], x_t, time))
+        return _flow.flow_loss(
+            v,
+            actions,
+            noise,
+            action_is_pad=batch.get("action_is_pad"),
+            branch_valid=batch.get("branch_valid"),
+        )
+
+    # ---- sampling -----------------------------------------------------------------------
+    @torch.no_grad()
+    def sample(
+        self,
+        images: Tensor,
+        text_ids: Tensor,
+        text_valid: Tensor,
+        state: Tensor,
+        noise: Tensor | None = None,
+        num_steps: int | None = None,
+    ) -> Tensor:
+        """Normalized actions [B, H, A] for normalized state [B, S]. The prefix is encoded once;
+        each Euler step runs only the suffix against the cached prefix keys/values."""
+        c = self.config
+        velocity_fn = self.velocity_fn(images, text_ids, text_valid, state)
+        if noise is None:
+            noise = torch.randn(state.shape[0], c.horizon, c.action_dim, device=state.device)
+        return _flow.euler_sample(velocity_fn, noise, num_steps or c.num_steps)
+
+    @torch.no_grad()
+    def velocity_fn(
+        self, images: Tensor, text_ids: Tensor, text_valid: Tensor, state: Tensor
+    ) -> _flow.VelocityFn:
+        """v(x_t, t) for one observation batch: the prefix is encoded here once (no gradient);
+        calls run only the suffix, and are differentiable in x_t (for RTC's VJP)."""
+        c = self.config
+        b = state.shape[0]
+        prefix, pv = self.embed_prefix(images, text_ids, text_valid)
+        p = prefix.shape[1]
+        layout = _packing.PackedLayout(p, c.branch_len, 1)
+        pos = self._positions(layout, pv)
+        cache: list[tuple[Tensor, Tensor]] = []
+        pmask = (
+            pv[:, None, None, :] | torch.eye(p, dtype=torch.bool, device=pv.device)
+        ).contiguous()
+
+        def prefix_attn(_layer: int, q: Tensor, k: Tensor, v: Tensor) -> Tensor:
+            cache.append((k, v))
+            return F.scaled_dot_product_attention(q, k, v, attn_mask=pmask)
+
+        x = prefix + pos[:, :p]
+        for i, blk in enumerate(self.blocks):
+            x = blk(x, i, prefix_attn)
+        smask = torch.cat(
+            [pv, torch.ones(b, c.branch_len, dtype=torch.bool, device=pv.device)], dim=1
+        )
+        smask = smask[:, None, None, :]
+
+        def suffix_attn(layer: int, q: Tensor, k: Tensor, v: Tensor) -> Tensor:
+            kp, vp = cache[layer]
+            return F.scaled_dot_product_attention(
+                q, torch.cat([kp, k], dim=2), torch.cat([vp, v], dim=2), attn_mask=smask
+            )
+
+        def velocity_fn(x_t: Tensor, t: Tensor) -> Tensor:
+            s = self.embed_branches(state[:, None], x_t[:, None], t[:, None])[:, 0] + pos[:, p:]
+            for i, blk in enumerate(self.blocks):
+                s = blk(s, i, suffix_attn)
+            return self.action_out(self.ln_out(s))[:, 1:]
+
+        return velocity_fn
+
+
+# ---- raw data <-> model tensors -------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class Normalizer:
+    """Mean/std normalization of state and actions (statistics from the training dataset)."""
+
+    state_mean: np.ndarray
+    state_std: np.ndarray
+    action_mean: np.ndarray
+    action_std: np.ndarray
+    eps: float = 1e-6
+
+    @classmethod
+    def from_stats(cls, stats: Mapping[str, Mapping[str, Any]]) -> Normalizer:
+        s, a = stats[_features.STATE], stats[_features.ACTION]
+        return cls(
+            *(np.asarray(x, dtype=np.float32) for x in (s["mean"], s["std"], a["mean"], a["std"]))
+        )
+
+    @classmethod
+    def identity(cls, state_dim: int, action_dim: int) -> Normalizer:
+        z, o = np.zeros, np.ones
+        return cls(
+            z(state_dim, np.float32),
+            o(state_dim, np.float32),
+            z(action_dim, np.float32),
+            o(action_dim, np.float32),
+        )
+
+    def to_stats(self) -> dict[str, dict[str, list[float]]]:
+        return {
+            _features.STATE: {"mean": self.state_mean.tolist(), "std": self.state_std.tolist()},
+            _features.ACTION: {"mean": self.action_mean.tolist(), "std": self.action_std.tolist()},
+        }
+
+    def _t(self, x: np.ndarray, like: Tensor) -> Tensor:
+        return torch.as_tensor(x, dtype=like.dtype, device=like.device)
+
+    def state(self, x: Tensor) -> Tensor:
+        return (x - self._t(self.state_mean, x)) / (self._t(self.state_std, x) + self.eps)
+
+    def action(self, x: Tensor) -> Tensor:
+        return (x - self._t(self.action_mean, x)) / (self._t(self.action_std, x) + self.eps)
+
+    def unaction(self, x: Tensor) -> Tensor:
+        return x * (self._t(self.action_std, x) + self.eps) + self._t(self.action_mean, x)
+
+
+def image_keys(batch: Mapping[str, Any]) -> list[str]:
+    return sorted(
+        k for k in batch if k.startswith(_features.IMAGES_PREFIX) and not k.endswith("_is_pad")
+    )
+
+
+def images_to_tensor(
+    batch: Mapping[str, Any], size: int, device: torch.device | str = "cpu"
+) -> Tensor:
+    """Camera images (uint8 [B, H, W, 3] or float [B, 3, H, W] in [0, 1]) -> [B, cams, 3, size, size]."""
+    out = []
+    for key in image_keys(batch):
+        im = torch.as_tensor(
+            np.asarray(batch[key]) if not isinstance(batch[key], Tensor) else batch[key]
+        )
+        if im.dtype == torch.uint8:
+            im = im.float() / 255.0
+            if im.shape[-1] == 3:
+                im = im.permute(0, 3, 1, 2)
+        im = im.float().to(device)
+        if im.shape[-2:] != (size, size):
+            im = F.interpolate(im, size=(size, size), mode="bilinear", align_corners=False)
+        out.append(im)
+    if not out:
+        raise ValueError(f"no '{_features.IMAGES_PREFIX}*' keys in the batch: {sorted(batch)}")
+    return torch.stack(out, dim=1)
+
+
+def prepare_batch(
+    batch: Mapping[str, Any],
+    config: SmallVLAConfig,
+    normalizer: Normalizer,
+    device: torch.device | str = "cpu",
+) -> dict[str, Tensor]:
+    """Collated `OffsetDataset` batch -> model inputs. Single-offset batches ([B, S], [B, H, A])
+    become one branch; shared-observation batches keep their N branches."""
+    state = torch.as_tensor(batch[_features.STATE]).float().to(device)
+    action = torch.as_tensor(batch[_features.ACTION]).float().to(device)
+    if action.dim() == 3:
+        state, action = state[:, None], action[:, None]
+    tasks = batch.get(_features.TASK, [""] * state.shape[0])
+    ids, valid = ByteTokenizer(config.max_text_len)(
+        [tasks] if isinstance(tasks, str) else list(tasks)
+    )
+    out = {
+        "images": images_to_tensor(batch, config.image_size, device),
+        "text_ids": ids.to(device),
+        "text_valid": valid.to(device),
+        _features.STATE: normalizer.state(state),
+        _features.ACTION: normalizer.action(action),
+    }
+    shapes = {"action_is_pad": action.shape[:3], "branch_valid": action.shape[:2]}
+    for key, shape in shapes.items():
+        if key in batch:
+            out[key] = torch.as_tensor(batch[key]).bool().to(device).reshape(shape)
+    return out
+
+
+class SmallVLAPolicy:
+    """`ChunkPolicy` around a trained SmallVLA: raw observation in, unnormalized chunk out."""
+
+    def __init__(
+        self,
+        model: SmallVLA,
+        normalizer: Normalizer,
+        action_space: ActionSpace,
+        *,
+        num_steps: int | None = None,
+        device: torch.device | str = "cpu",
+        seed: int | None = None,
+    ):
+        if action_space.action_dim != model.config.action_dim:
+            raise ValueError(
+                f"action space has {action_space.action_dim} dims, model {model.config.action_dim}"
+            )
+        self.model = model.to(device).eval()
+        self.normalizer = normalizer
+        self._action_space = action_space
+        self.num_steps = num_steps
+        self.device = device
+        self._gen = torch.Generator(device=device).manual_seed(seed) if seed is not None else None
+
+    @property
+    def horizon(self) -> int:
+        return self.model.config.horizon
+
+    @property
+    def action_space(self) -> ActionSpace:
+        return self._action_space
+
+    @property
+    def supports_rtc(self) -> bool:
+        return True
+
+    def infer(self, observation: Observation, rtc: RTCGuidance | None = None) -> np.ndarray:
+        """Chunks [B, H, A]; with `rtc`, RTC guided sampling (real VJP) toward the frozen prefix."""
+        c = self.model.config
+        state = torch.as_tensor(
+            np.asarray(observation[_features.STATE]), dtype=torch.float32, device=self.device
+        )
+        tasks = observation.get(_features.TASK, "")
+        tasks = [tasks] * state.shape[0] if isinstance(tasks, str) else list(tasks)
+        ids, valid = self.model.tokenizer(tasks)
+        images = images_to_tensor(observation, c.image_size, self.device)
+        noise = torch.randn(
+            state.shape[0], c.horizon, c.action_dim, generator=self._gen, device=self.device
+        )
+        inputs = (images, ids.to(self.device), valid.to(self.device), self.normalizer.state(state))
+        if rtc is None:
+            with torch.inference_mode():
+                a = self.model.sample(*inputs, noise, self.num_steps)
+        else:
+            from vlash.core import rtc as _rtc
+
+            w = _rtc.prefix_weights(c.horizon, rtc.delay, rtc.execution_horizon, rtc.num_valid)
+            prev = torch.as_tensor(
+                np.asarray(rtc.prev_actions), dtype=torch.float32, device=self.device
+            )
+            target = self.normalizer.action(prev)
+            weights = torch.as_tensor(w, dtype=torch.float32, device=self.device)
+            velocity = self.model.velocity_fn(*inputs)
+            a = _rtc.guided_sample(velocity, noise, target, weights, self.num_steps or c.num_steps)
+        return self.normalizer.unaction(a).cpu().numpy().astype(np.float64)
+
+
+# ---- checkpoints ----------------------------------------------------------------------------
+
+CONFIG_FILE, WEIGHTS_FILE, STATS_FILE = "config.json", "model.safetensors", "stats.json"
+
+
+def save_pretrained(directory: str | Path, model: SmallVLA, normalizer: Normalizer) -> None:
+    """config.json + model.safetensors + stats.json (the normalization statistics)."""
+    d = Path(directory)
+    d.mkdir(parents=True, exist_ok=True)
+    (d / CONFIG_FILE).write_text(
+        json.dumps({"type": "small_vla", **asdict(model.config)}, indent=2)
+    )
+    state = {k: v.detach().cpu().contiguous() for k, v in model.state_dict().items()}
+    safetensors.torch.save_file(state, str(d / WEIGHTS_FILE))
+    (d / STATS_FILE).write_text(json.dumps(normalizer.to_stats(), indent=2))
+
+
+def load_pretrained(
+    directory: str | Path, device: torch.device | str = "cpu"
+) -> tuple[SmallVLA, Normalizer]:
+    d = Path(directory)
+    raw = json.loads((d / CONFIG_FILE).read_text())
+    raw.pop("type", None)
+    model = SmallVLA(SmallVLAConfig(**raw))
+    model.load_state_dict(safetensors.torch.load_file(str(d / WEIGHTS_FILE), device=str(device)))
+    return model.to(device), Normalizer.from_stats(json.loads((d / STATS_FILE).read_text()))

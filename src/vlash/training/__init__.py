@@ -1,0 +1,1 @@
+"""Fine-tuning with offsets: config, schedule, checkpoints, LoRA and the trainer loop."""

@@ -1,0 +1,144 @@
+"""pi0 through the adapter on a tiny random configuration built offline.
+
+LeRobot only knows full-size gemma variants and a full SigLIP; the fixture shrinks them by
+patching LeRobot's config lookups for the duration of construction (tests only), then
+re-sizes the image projector to the tiny width.
+"""
+
+from unittest import mock
+
+import pytest
+import torch
+
+pytest.importorskip("transformers")
+from lerobot.configs.types import FeatureType, PolicyFeature  # noqa: E402
+from lerobot.policies.pi0 import modeling_pi0  # noqa: E402
+from lerobot.policies.pi0.configuration_pi0 import PI0Config  # noqa: E402
+from transformers.models.auto import CONFIG_MAPPING  # noqa: E402
+
+from vlash.core import features  # noqa: E402
+from vlash.policies import lerobot_adapters as la  # noqa: E402
+from vlash.policies import packed_flow  # noqa: E402
+
+H, A, S, WIDTH = 4, 8, 8, 64
+
+
+def _tiny_paligemma():
+    c = CONFIG_MAPPING["paligemma"]()
+    c.vision_config.hidden_size = 32
+    c.vision_config.num_hidden_layers = 1
+    c.vision_config.num_attention_heads = 2
+    c.vision_config.patch_size = 8
+    return c
+
+
+@pytest.fixture(scope="module")
+def pi0():
+    torch.manual_seed(0)
+    tiny = modeling_pi0.GemmaConfig(
+        width=WIDTH, depth=1, mlp_dim=128, num_heads=8, num_kv_heads=1, head_dim=8
+    )
+    cfg = PI0Config(
+        chunk_size=H,
+        n_action_steps=H,
+        max_state_dim=S,
+        max_action_dim=A,
+        image_resolution=(32, 32),
+        dtype="float32",
+        device="cpu",
+        input_features={
+            "observation.state": PolicyFeature(FeatureType.STATE, (3,)),
+            "observation.images.top": PolicyFeature(FeatureType.VISUAL, (3, 32, 32)),
+        },
+        output_features={"action": PolicyFeature(FeatureType.ACTION, (A,))},
+    )
+    mapping = {"paligemma": _tiny_paligemma, "gemma": CONFIG_MAPPING["gemma"]}
+    with (
+        mock.patch.object(modeling_pi0, "get_gemma_config", lambda _v: tiny),
+        mock.patch.object(modeling_pi0, "CONFIG_MAPPING", mapping),
+    ):
+        policy = modeling_pi0.PI0Policy(cfg)
+    policy.model.paligemma_with_expert.paligemma.model.multi_modal_projector.linear = (
+        torch.nn.Linear(32, WIDTH)
+    )
+    return policy.eval()
+
+
+def _batch(b=2, n=3, seed=0):
+    g = torch.Generator().manual_seed(seed)
+    lang_mask = torch.ones(b, 5, dtype=torch.bool)
+    lang_mask[1, 3:] = False  # a padded prompt
+    return {
+        "observation.images.top": torch.rand(b, 3, 32, 32, generator=g),
+        la.OBS_LANGUAGE_TOKENS: torch.randint(0, 1000, (b, 5), generator=g),
+        la.OBS_LANGUAGE_ATTENTION_MASK: lang_mask,
+        features.STATE: torch.randn(b, n, 3, generator=g),
+        features.ACTION: torch.randn(b, n, H, A, generator=g),
+    }
+
+
+def test_packed_loss_equals_per_offset_losses_and_lerobot_native_loss(pi0):
+    module = la.LeRobotTrainable(pi0)
+    batch = _batch()
+    b, n = 2, 3
+    noise = torch.randn(b, n, H, A)
+    t = torch.rand(b, n) * 0.9 + 0.05
+    with torch.no_grad():
+        packed = module.flow_loss(batch, noise, t)
+        singles = []
+        for i in range(n):
+            one = dict(
+                batch,
+                **{
+                    features.STATE: batch[features.STATE][:, i],
+                    features.ACTION: batch[features.ACTION][:, i],
+                },
+            )
+            out = module.flow_loss(one, noise[:, i : i + 1], t[:, i : i + 1])
+            singles.append(out.loss)
+            torch.testing.assert_close(
+                out.per_branch[:, 0], packed.per_branch[:, i], rtol=1e-4, atol=1e-5
+            )
+            # LeRobot's own pi0 loss on the same branch (mirrored time), unpacked
+            x = module.inputs(one)
+            native = pi0.model.forward(
+                *x["observation"], x["state"][:, 0], x["actions"][:, 0], noise[:, i], 1.0 - t[:, i]
+            )
+            torch.testing.assert_close(
+                native.mean(dim=(1, 2)), packed.per_branch[:, i], rtol=1e-4, atol=1e-5
+            )
+    torch.testing.assert_close(packed.loss, torch.stack(singles).mean(), rtol=1e-4, atol=1e-5)
+
+
+def test_no_cross_branch_gradient_leakage(pi0):
+    module = la.LeRobotTrainable(pi0)
+    x = module.inputs(_batch())
+    state = x["state"].clone().requires_grad_(True)
+    noise = torch.randn(x["actions"].shape, requires_grad=True)
+    t = torch.rand(2, 3)
+    out = packed_flow.packed_flow_loss(
+        module.backbone, x["observation"], state, x["actions"], noise=noise, time=t
+    )
+    for i in range(3):
+        gs, gn = torch.autograd.grad(out.per_branch[:, i].sum(), (state, noise), retain_graph=True)
+        for j in range(3):
+            if i == j:
+                assert gs[:, j].abs().sum() > 0 and gn[:, j].abs().sum() > 0
+            else:
+                assert torch.count_nonzero(gs[:, j]) == 0 and torch.count_nonzero(gn[:, j]) == 0
+
+
+def test_trainable_forward_backward_with_padding_masks(pi0):
+    module = la.LeRobotTrainable(pi0).train()
+    batch = _batch()
+    pad = torch.zeros(2, 3, H, dtype=torch.bool)
+    pad[0, 2] = True
+    batch["action_is_pad"], batch["branch_valid"] = (
+        pad,
+        torch.tensor([[True, True, True], [True, False, True]]),
+    )
+    out = module(batch, seed=0)
+    out["loss"].backward()
+    assert out["valid_branches"].item() == 4
+    assert pi0.model.action_out_proj.weight.grad.abs().sum() > 0
+    pi0.zero_grad()

@@ -1,0 +1,68 @@
+import math
+from pathlib import Path
+
+import pytest
+
+from vlash.training import cli, schedule
+from vlash.training.config import OptimizerConfig, TrainConfig
+
+CONFIGS = Path(__file__).resolve().parents[2] / "configs" / "train"
+
+
+def test_paper_defaults():
+    o = TrainConfig().optimizer
+    assert (o.lr, o.betas, o.weight_decay, o.warmup_steps, o.decay_steps, o.decay_lr) == (
+        5e-5,
+        (0.9, 0.95),
+        1e-10,
+        1000,
+        30000,
+        2.5e-6,
+    )
+
+
+def test_cosine_schedule_with_warmup():
+    o = OptimizerConfig(lr=1.0, warmup_steps=4, decay_steps=14, decay_lr=0.1)
+    assert schedule.lr_at(0, o) == pytest.approx(1 / 5)
+    assert schedule.lr_at(3, o) == pytest.approx(4 / 5)
+    assert schedule.lr_at(4, o) == pytest.approx(1.0)
+    assert schedule.lr_at(9, o) == pytest.approx(0.1 + 0.9 * 0.5 * (1 + math.cos(math.pi * 0.5)))
+    assert schedule.lr_at(14, o) == pytest.approx(0.1)
+    assert schedule.lr_at(100, o) == pytest.approx(0.1)
+    lrs = [schedule.lr_at(s, o) for s in range(4, 15)]
+    assert all(a >= b for a, b in zip(lrs, lrs[1:], strict=False))
+
+
+def test_yaml_and_dotted_overrides(tmp_path):
+    path = tmp_path / "c.yaml"
+    path.write_text("steps: 7\noptimizer:\n  lr: 1.0e-3\ndataset:\n  max_offset: 2\n")
+    cfg = cli.parse([str(path), "--optimizer.lr=2e-4", "--lora.enabled=true"])
+    assert (
+        cfg.steps == 7
+        and cfg.optimizer.lr == 2e-4
+        and cfg.dataset.max_offset == 2
+        and cfg.lora.enabled
+    )
+    assert cfg.optimizer.betas == (0.9, 0.95)
+
+
+@pytest.mark.parametrize("policy", ["small_vla", "pi0", "pi05", "smolvla"])
+@pytest.mark.parametrize("mode", ["sync", "async", "async_lora"])
+def test_shipped_configs_parse(policy, mode):
+    cfg = cli.parse([str(CONFIGS / f"{policy}_{mode}.yaml")])
+    assert cfg.policy.type == policy
+    assert cfg.dataset.max_offset == (0 if mode == "sync" else 3)
+    assert cfg.lora.enabled == (mode == "async_lora")
+    assert cfg.optimizer.lr == (1e-3 if policy == "small_vla" else 5e-5)
+    assert cfg.optimizer.betas == (0.9, 0.95) and cfg.optimizer.weight_decay == 1e-10
+
+
+def test_metrics_trim_drops_later_and_truncated_lines(tmp_path):
+    from vlash.training import trainer
+
+    path = tmp_path / "metrics.jsonl"
+    path.write_text(
+        '{"step": 1, "loss": 1.0}\n{"step": 2, "loss": 0.9}\n{"step": 3, "loss": 0.8}\n{"step": 4, "lo'
+    )
+    trainer._trim_metrics(path, 2)
+    assert path.read_text() == '{"step": 1, "loss": 1.0}\n{"step": 2, "loss": 0.9}\n'
