@@ -1,6 +1,6 @@
 """The `vlash` command. Subcommands import their modules lazily so `vlash demo` starts fast.
 
-vlash demo [--key=value ...]          four modes on the built-in simulated robot
+vlash demo [--key=value ...]          four modes, shipped flow checkpoint, wall clock
 vlash bench engine [--json FILE]      runtime overhead and control jitter
 vlash bench finetune [--json FILE]    shared-observation training speed-up
 vlash bench delays [--json FILE]      success vs delay on the dynamic tasks

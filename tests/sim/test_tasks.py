@@ -6,7 +6,7 @@ import pytest
 from vlash.core import features
 from vlash.policies.base import ChunkPolicy
 from vlash.runtime.robot import Episodic, Eventful, Robot
-from vlash.sim import rollout
+from vlash.sim.evaluate import run_engine, success_rate
 from vlash.sim.tasks import TASKS, make_expert, make_task
 
 NAMES = sorted(TASKS)
@@ -46,8 +46,8 @@ def test_protocols_and_observation_layout(name):
 @pytest.mark.parametrize("name", NAMES)
 def test_expert_succeeds_at_zero_delay(name, kind):
     task = make_task(name, N, action_kind=kind, seed=11)
-    success = rollout.run_episode(task, make_expert(task))
-    assert task.done().all()
+    success, timeline = run_engine(task, make_expert(task), mode="sync", execution_horizon=1)
+    assert task.done().all() and sum(timeline.stall_ticks().values()) == 0
     assert success.mean() >= 0.95, f"{name}/{kind}: {success.mean():.3f}"
 
 
@@ -66,24 +66,26 @@ def test_delta_and_absolute_chunks_drive_the_same_motion(name):
     np.testing.assert_allclose(runs[0], runs[1], atol=1e-9)
 
 
-def _mean_success(kind, **kw):
+def _mean_success(kind, mode="sync", delay=0, execution_horizon=1):
+    """Expert success under the engine; in vlash mode the expert predicts the world `delay`
+    ticks past the (old) observation (lead), the robot state is the engine's roll-forward."""
     out = {}
     for name in NAMES:
         task = make_task(name, 200, action_kind=kind, seed=3)
-        expert = make_expert(
-            task, lead=kw.get("delay", 0) if kw.get("alignment") == "aligned" else 0
+        expert = make_expert(task, lead=delay if mode == "vlash" else 0)
+        out[name] = success_rate(
+            task, expert, mode=mode, delay=delay, execution_horizon=execution_horizon
         )
-        out[name] = rollout.run_episode(task, expert, **kw).mean()
     return out
 
 
 def test_observation_delay_matters():
-    """The benchmark protocol (delay 4, execution horizon K = 4): naive async (delta actions)
+    """The benchmark protocol (delay 4, execution horizon K = 4): naive async (delta actions, engine naive mode)
     drops every task by >= 30 points; even with the current robot state and the world
-    predicted forward (aligned, the best VLASH can do) the old world costs >= 5 points."""
+    predicted forward (engine vlash mode + expert lead: the best VLASH can do) the old world costs >= 5 points."""
     d0 = _mean_success("delta")
-    naive = _mean_success("delta", delay=4, execute=4)
-    aligned = _mean_success("delta", delay=4, execute=4, alignment="aligned")
+    naive = _mean_success("delta", "naive", delay=4, execution_horizon=4)
+    aligned = _mean_success("delta", "vlash", delay=4, execution_horizon=4)
     for name in NAMES:
         assert naive[name] <= d0[name] - 0.3, (name, d0[name], naive[name])
         assert aligned[name] <= d0[name] - 0.05, (name, d0[name], aligned[name])
@@ -95,7 +97,9 @@ def test_straight_puck_is_blocked_on_an_old_observation_but_kicks_break_it():
     rates = []
     for disturbance in (0.0, 1.0):
         task = make_task("goalie", N, action_kind="absolute", seed=2, disturbance=disturbance)
-        rates.append(rollout.run_episode(task, make_expert(task), delay=4).mean())
+        rates.append(
+            success_rate(task, make_expert(task), mode="naive", delay=4, execution_horizon=4)
+        )
     assert rates[0] >= 0.95 and rates[1] <= rates[0] - 0.1, rates
 
 

@@ -1,13 +1,14 @@
-"""How the scripted experts degrade with observation delay (a quick measurement, not a test).
+"""How the scripted experts degrade with inference delay (a quick measurement, not a test).
 
     python -m vlash.sim.delay_sweep --num-envs 1024
 
-For each task and action kind: success at zero delay (re-planning every tick), with the
-chunk executed open-loop for K ticks, and with an observation 1..4 ticks old, both
-"naive" (old state and world; skip the actions already in the past) and "aligned" (old
-world, current robot state, world predicted forward by the delay: what an execution-time-
-aware policy such as VLASH can at best do), each re-planning every tick and executing
-K = delay actions per chunk (the benchmark protocol). See `vlash.sim.rollout`.
+For each task and action kind, run by the runtime engine under the simulated clock
+(`vlash.sim.evaluate`): success in sync mode re-planning every tick (d0) and executing
+K = 4 actions per chunk (K4), then with inference taking d = 1..4 ticks and K = d actions
+per chunk (the benchmark protocol), in naive mode (chunk planned from a d-tick-old
+observation, its first d actions skipped) and in vlash mode (robot state rolled forward
+over the pending actions, the expert predicting the world d ticks past the observation:
+the best an execution-time-aware policy can do).
 """
 
 from __future__ import annotations
@@ -15,25 +16,20 @@ from __future__ import annotations
 import argparse
 import time
 
-from vlash.sim import rollout as _rollout
 from vlash.sim import tasks as _tasks
+from vlash.sim.evaluate import success_rate
 
 
 def sweep(name: str, kind: str, num_envs: int, seed: int, delays=(1, 2, 3, 4), open_loop: int = 4):
-    """Success rates; columns "<how><d>" re-plan every tick, "<how><d>K" execute K = d
-    actions per chunk (the benchmark protocol K = max(delay, 1))."""
+    """Success rates; columns d0, K<open_loop>, naive<d>, vlash<d> (K = d)."""
     task = _tasks.make_task(name, num_envs, action_kind=kind, seed=seed)
     expert = _tasks.make_expert(task)
-    row = {"d0": _rollout.run_episode(task, expert).mean()}
-    row[f"K{open_loop}"] = _rollout.run_episode(task, expert, execute=open_loop).mean()
-    for execute_delay in (False, True):
-        for how in ("naive", "aligned"):
-            for d in delays:
-                expert.lead = d if how == "aligned" else 0
-                key = f"{how}{d}" + ("K" if execute_delay else "")
-                row[key] = _rollout.run_episode(
-                    task, expert, delay=d, execute=d if execute_delay else 1, alignment=how
-                ).mean()
+    row = {"d0": success_rate(task, expert, mode="sync", execution_horizon=1)}
+    row[f"K{open_loop}"] = success_rate(task, expert, mode="sync", execution_horizon=open_loop)
+    for mode in ("naive", "vlash"):
+        for d in delays:
+            expert.lead = d if mode == "vlash" else 0
+            row[f"{mode}{d}"] = success_rate(task, expert, mode=mode, delay=d, execution_horizon=d)
     expert.lead = 0
     return row
 

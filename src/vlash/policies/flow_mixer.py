@@ -1,0 +1,369 @@
+"""The RTC paper's chunking flow policy for state-based tasks: an MLP-Mixer over the H
+action tokens, conditioned on the observation vector, trained by flow matching.
+
+    observation.state (+ observation.environment_state) --MLP--> c
+    x_t [B, H, A] --linear + position--> tokens [B, H, D]
+    4 x MixerBlock(tokens | c + time(t))  (token-mixing MLP over H, channel MLP over D,
+                                           both modulated by c, adaLN-style)
+    --> velocity [B, H, A]
+
+Sampling is 5 Euler steps (`vlash.core.flow`); with an `RTCGuidance` the policy inpaints
+the frozen prefix by guided sampling with the real VJP, or by BID (`vlash.core.rtc`).
+`fit` trains it on in-memory episodes, optionally with VLASH's offset augmentation
+(state and chunk `d ~ U{0..max_offset}` ticks after the observation, `vlash.data.offsets`).
+`save_checkpoint` / `load_checkpoint`: safetensors weights (normalization included) + a JSON
+config with the task, action kind and offsets; loading refuses another task or action kind.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import dataclasses
+import json
+from collections.abc import Iterator, Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Literal
+
+import numpy as np
+import torch
+from torch import Tensor, nn
+
+from vlash.core import features as _features
+from vlash.core import flow as _flow
+from vlash.core import rtc as _rtc
+from vlash.core.action_space import ActionSpace
+from vlash.data import offsets as _offsets
+from vlash.policies.base import Observation, RTCGuidance
+from vlash.policies.small_vla import time_embedding
+
+
+@dataclass(frozen=True)
+class FlowMixerConfig:
+    state_dim: int = 2
+    env_dim: int = 4
+    """Size of ``observation.environment_state`` (0: the policy sees the robot state only)."""
+    action_dim: int = 2
+    horizon: int = 8
+    width: int = 128
+    num_blocks: int = 4
+    token_hidden: int = 32
+    channel_hidden: int = 256
+    num_steps: int = 5
+    rtc_method: Literal["guided", "bid"] = "guided"
+    beta: float = 5.0
+    bid_samples: int = 16
+    num_threads: int | None = 1
+    """torch intra-op threads while this policy runs (restored after). The model is tiny:
+    on a busy CPU, thread synchronization costs 10-30x more than the math. None: leave."""
+
+
+class MixerBlock(nn.Module):
+    """Token mixing across the H chunk positions, then channel mixing, each pre-normed and
+    modulated (scale, shift, gate) by the conditioning vector."""
+
+    def __init__(self, cfg: FlowMixerConfig):
+        super().__init__()
+        d = cfg.width
+        self.norm1 = nn.LayerNorm(d, elementwise_affine=False)
+        self.norm2 = nn.LayerNorm(d, elementwise_affine=False)
+        self.token_mlp = nn.Sequential(
+            nn.Linear(cfg.horizon, cfg.token_hidden),
+            nn.GELU(),
+            nn.Linear(cfg.token_hidden, cfg.horizon),
+        )
+        self.channel_mlp = nn.Sequential(
+            nn.Linear(d, cfg.channel_hidden), nn.GELU(), nn.Linear(cfg.channel_hidden, d)
+        )
+        self.modulation = nn.Linear(d, 6 * d)
+        nn.init.zeros_(self.modulation.weight)
+        nn.init.zeros_(self.modulation.bias)
+
+    def forward(self, x: Tensor, c: Tensor) -> Tensor:
+        s1, b1, g1, s2, b2, g2 = self.modulation(c)[:, None].chunk(6, dim=-1)
+        h = self.norm1(x) * (1 + s1) + b1
+        x = x + (1 + g1) * self.token_mlp(h.transpose(1, 2)).transpose(1, 2)
+        h = self.norm2(x) * (1 + s2) + b2
+        return x + (1 + g2) * self.channel_mlp(h)
+
+
+class FlowMixer(nn.Module):
+    """v(x_t, t | observation vector): [B, H, A], [B], [B, O] -> [B, H, A]."""
+
+    def __init__(self, cfg: FlowMixerConfig):
+        super().__init__()
+        self.cfg = cfg
+        d = cfg.width
+        self.action_in = nn.Linear(cfg.action_dim, d)
+        self.position = nn.Parameter(0.02 * torch.randn(cfg.horizon, d))
+        obs_dim = cfg.state_dim + cfg.env_dim
+        self.obs_mlp = nn.Sequential(nn.Linear(obs_dim, d), nn.SiLU(), nn.Linear(d, d))
+        self.time_mlp = nn.Sequential(nn.Linear(d, d), nn.SiLU(), nn.Linear(d, d))
+        self.blocks = nn.ModuleList(MixerBlock(cfg) for _ in range(cfg.num_blocks))
+        self.norm_out = nn.LayerNorm(d)
+        self.action_out = nn.Linear(d, cfg.action_dim)
+
+    def forward(self, x_t: Tensor, t: Tensor, obs: Tensor) -> Tensor:
+        c = self.obs_mlp(obs) + self.time_mlp(time_embedding(t, self.cfg.width).to(obs.dtype))
+        c = nn.functional.silu(c)
+        x = self.action_in(x_t) + self.position
+        for block in self.blocks:
+            x = block(x, c)
+        return self.action_out(self.norm_out(x))
+
+
+@contextlib.contextmanager
+def torch_threads(n: int | None) -> Iterator[None]:
+    """Temporarily run torch with `n` intra-op threads (None: unchanged)."""
+    if n is None:
+        yield
+        return
+    before = torch.get_num_threads()
+    torch.set_num_threads(n)
+    try:
+        yield
+    finally:
+        torch.set_num_threads(before)
+
+
+@dataclass(frozen=True)
+class Stats:
+    """Per-dimension mean/std of the observation vector and of the actions."""
+
+    obs_mean: np.ndarray
+    obs_std: np.ndarray
+    action_mean: np.ndarray
+    action_std: np.ndarray
+
+    @classmethod
+    def of(cls, obs: np.ndarray, actions: np.ndarray) -> Stats:
+        def std(x):
+            return np.maximum(x.std(0), 1e-3)
+
+        return cls(obs.mean(0), std(obs), actions.mean(0), std(actions))
+
+
+class FlowMixerPolicy(nn.Module):
+    """ChunkPolicy around `FlowMixer` (numpy in, numpy out, normalization inside)."""
+
+    def __init__(
+        self, cfg: FlowMixerConfig, action_space: ActionSpace, stats: Stats, seed: int = 0
+    ):
+        super().__init__()
+        if action_space.action_dim != cfg.action_dim:
+            raise ValueError(
+                f"action space has {action_space.action_dim} dims, config {cfg.action_dim}"
+            )
+        self.cfg = cfg
+        self.model = FlowMixer(cfg)
+        self._action_space = action_space
+        for name in ("obs_mean", "obs_std", "action_mean", "action_std"):
+            self.register_buffer(name, torch.as_tensor(getattr(stats, name), dtype=torch.float32))
+        self.generator = torch.Generator().manual_seed(seed)
+
+    # ---- ChunkPolicy -------------------------------------------------------------------
+    @property
+    def horizon(self) -> int:
+        return self.cfg.horizon
+
+    @property
+    def action_space(self) -> ActionSpace:
+        return self._action_space
+
+    @property
+    def supports_rtc(self) -> bool:
+        return True
+
+    def obs_vector(self, observation: Observation) -> Tensor:
+        parts = [np.asarray(observation[_features.STATE], dtype=np.float32)]
+        if self.cfg.env_dim:
+            parts.append(np.asarray(observation[_features.ENV_STATE], dtype=np.float32))
+        return torch.as_tensor(np.concatenate(parts, axis=-1))
+
+    def infer(self, observation: Observation, rtc: RTCGuidance | None = None) -> np.ndarray:
+        with torch_threads(self.cfg.num_threads), torch.no_grad():
+            return self._infer(observation, rtc)
+
+    def _infer(self, observation: Observation, rtc: RTCGuidance | None) -> np.ndarray:
+        obs = (self.obs_vector(observation) - self.obs_mean) / self.obs_std
+        b, cfg = obs.shape[0], self.cfg
+
+        def velocity(x: Tensor, t: Tensor) -> Tensor:
+            return self.model(x, t, obs)
+
+        def noise() -> Tensor:
+            return torch.randn(b, cfg.horizon, cfg.action_dim, generator=self.generator)
+
+        if rtc is None:
+            x = _flow.euler_sample(velocity, noise(), cfg.num_steps)
+        else:
+            w = torch.as_tensor(
+                _rtc.prefix_weights(cfg.horizon, rtc.delay, rtc.execution_horizon, rtc.num_valid),
+                dtype=torch.float32,
+            )
+            prev = torch.as_tensor(np.asarray(rtc.prev_actions), dtype=torch.float32)
+            target = (prev - self.action_mean) / self.action_std
+            if cfg.rtc_method == "guided":
+                x = _rtc.guided_sample(velocity, noise(), target, w, cfg.num_steps, cfg.beta)
+            else:
+                x = _rtc.bid_sample(
+                    lambda: _flow.euler_sample(velocity, noise(), cfg.num_steps),
+                    target,
+                    w,
+                    cfg.bid_samples,
+                )
+        return (x * self.action_std + self.action_mean).double().numpy()
+
+    # ---- training ----------------------------------------------------------------------
+    def loss(self, obs: Tensor, actions: Tensor, is_pad: Tensor | None = None) -> Tensor:
+        """Flow-matching loss on raw (unnormalized) obs [B, O] and chunks [B, H, A]."""
+        obs = (obs - self.obs_mean) / self.obs_std
+        a = (actions - self.action_mean) / self.action_std
+        eps = torch.randn(a.shape, generator=self.generator)
+        t = _flow.sample_time(a.shape[:1], generator=self.generator)
+        v = self.model(_flow.interpolate(a, eps, t), t, obs)
+        return _flow.flow_loss(v, a, eps, action_is_pad=is_pad).loss
+
+
+@dataclass(frozen=True)
+class Episode:
+    """One in-memory demonstration: state [T, S], env_state [T, E], action [T, A]."""
+
+    state: np.ndarray
+    env_state: np.ndarray
+    action: np.ndarray
+
+
+def make_policy(
+    episodes: Sequence[Episode],
+    action_space: ActionSpace,
+    cfg: FlowMixerConfig | None = None,
+    seed: int = 0,
+) -> FlowMixerPolicy:
+    """A fresh policy sized and normalized for `episodes`."""
+    ep = episodes[0]
+    cfg = cfg or FlowMixerConfig(
+        state_dim=ep.state.shape[1], env_dim=ep.env_state.shape[1], action_dim=ep.action.shape[1]
+    )
+    obs = np.concatenate([np.concatenate([e.state, e.env_state], 1) for e in episodes])
+    acts = np.concatenate([e.action for e in episodes])
+    torch.manual_seed(seed)
+    return FlowMixerPolicy(cfg, action_space, Stats.of(obs, acts), seed=seed)
+
+
+def fit(
+    policy: FlowMixerPolicy,
+    episodes: Sequence[Episode],
+    *,
+    steps: int = 3000,
+    batch_size: int = 256,
+    lr: float = 1e-3,
+    max_offset: int = 0,
+    seed: int = 0,
+    log_every: int = 0,
+) -> list[float]:
+    """Train on episodes; each sample: environment state at t, robot state and action chunk
+    at t + d (d ~ U{0..max_offset}; 0 = no offset augmentation). Returns the losses."""
+    trajectories = [_offsets.Trajectory(state=e.state, action=e.action) for e in episodes]
+    dataset = _offsets.OffsetDataset(
+        _offsets.TrajectorySource(trajectories),
+        _offsets.OffsetConfig(max_offset=max_offset, horizon=policy.horizon),
+    )
+    env = torch.as_tensor(np.concatenate([e.env_state for e in episodes]), dtype=torch.float32)
+    rng = np.random.default_rng(seed)
+    opt = torch.optim.AdamW(policy.model.parameters(), lr=lr, weight_decay=1e-4)
+    warmup = max(1, steps // 20)
+    sched = torch.optim.lr_scheduler.LambdaLR(
+        opt, lambda i: min(1.0, (i + 1) / warmup) * 0.5 * (1 + np.cos(np.pi * min(i / steps, 1.0)))
+    )
+    losses: list[float] = []
+    policy.train()
+    with torch_threads(policy.cfg.num_threads):
+        for step in range(steps):
+            t = rng.integers(0, len(dataset), batch_size)
+            batch = dataset.read(t, rng.integers(0, max_offset + 1, batch_size))
+            obs = batch[_features.STATE]
+            if policy.cfg.env_dim:
+                obs = torch.cat([obs, env[torch.as_tensor(t)]], -1)
+            loss = policy.loss(obs, batch[_features.ACTION], batch[_offsets.IS_PAD])
+            opt.zero_grad(set_to_none=True)
+            loss.backward()
+            nn.utils.clip_grad_norm_(policy.model.parameters(), 1.0)
+            opt.step()
+            sched.step()
+            losses.append(loss.item())
+            if log_every and (step + 1) % log_every == 0:
+                print(f"step {step + 1}: loss {np.mean(losses[-log_every:]):.4f}", flush=True)
+    policy.eval()
+    return losses
+
+
+# ---- checkpoints ------------------------------------------------------------------------
+WEIGHTS_FILE = "model.safetensors"
+CONFIG_FILE = "config.json"
+
+
+def save_checkpoint(policy: FlowMixerPolicy, path: str | Path, meta: dict) -> Path:
+    """Write `path`/model.safetensors (weights + normalization stats, float32) and
+    `path`/config.json ({"policy": FlowMixerConfig fields, "action_kind", "task",
+    "max_offset", ...} from `meta`)."""
+    from safetensors.torch import save_file
+
+    path = Path(path)
+    path.mkdir(parents=True, exist_ok=True)
+    state = {k: v.detach().contiguous().float() for k, v in policy.state_dict().items()}
+    save_file(state, str(path / WEIGHTS_FILE))
+    kinds = set(policy.action_space.kinds)
+    config = {
+        "format": "vlash.flow_mixer/1",
+        "policy": dataclasses.asdict(policy.cfg),
+        "action_kind": kinds.pop() if len(kinds) == 1 else "mixed",
+        **meta,
+    }
+    (path / CONFIG_FILE).write_text(json.dumps(config, indent=2) + "\n")
+    return path
+
+
+def load_checkpoint(
+    path: str | Path,
+    *,
+    task: str | None = None,
+    action_kind: str | None = None,
+    **overrides,
+) -> tuple[FlowMixerPolicy, dict]:
+    """(policy, its config.json) from a `save_checkpoint` directory. `task` / `action_kind`:
+    what the caller will run it on; a checkpoint of another task or action kind is refused
+    with a clear error. `overrides`: FlowMixerConfig fields that do not change the weights
+    (rtc_method, beta, bid_samples, num_steps, num_threads)."""
+    from safetensors.torch import load_file
+
+    path = Path(path)
+    cfg_file = path / CONFIG_FILE
+    if not cfg_file.is_file() or not (path / WEIGHTS_FILE).is_file():
+        raise FileNotFoundError(
+            f"{path} is not a flow-mixer checkpoint (needs {CONFIG_FILE} and {WEIGHTS_FILE})"
+        )
+    meta = json.loads(cfg_file.read_text())
+    if task is not None and meta.get("task") != task:
+        raise ValueError(
+            f"checkpoint {path} was trained on task {meta.get('task')!r}, not {task!r}"
+        )
+    if action_kind is not None and meta.get("action_kind") != action_kind:
+        raise ValueError(
+            f"checkpoint {path} predicts {meta.get('action_kind')!r} actions, the task uses "
+            f"{action_kind!r}; valid: a checkpoint trained with action_kind={action_kind!r}"
+        )
+    allowed = {"rtc_method", "beta", "bid_samples", "num_steps", "num_threads"}
+    bad = sorted(set(overrides) - allowed)
+    if bad:
+        raise ValueError(f"cannot override {bad} when loading; valid: {sorted(allowed)}")
+    cfg = FlowMixerConfig(**{**meta["policy"], **overrides})
+    if cfg.rtc_method not in ("guided", "bid"):
+        raise ValueError(f"unknown rtc_method {cfg.rtc_method!r}; valid: ['guided', 'bid']")
+    space = ActionSpace.uniform(meta["action_kind"], cfg.action_dim)
+    zeros_o = np.zeros(cfg.state_dim + cfg.env_dim)
+    zeros_a = np.zeros(cfg.action_dim)
+    policy = FlowMixerPolicy(cfg, space, Stats(zeros_o, zeros_o + 1, zeros_a, zeros_a + 1))
+    policy.load_state_dict(load_file(str(path / WEIGHTS_FILE)))
+    policy.eval()
+    return policy, meta

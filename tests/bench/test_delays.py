@@ -1,0 +1,128 @@
+import json
+
+import numpy as np
+import pytest
+
+from vlash.bench import delays
+from vlash.bench.delays_train import checkpoint_dir, train_one
+from vlash.policies import flow_mixer as fm
+
+
+@pytest.fixture(scope="module")
+def ckpts(tmp_path_factory):
+    """Tiny (untrained-quality) checkpoints for goalie, both variants: plumbing only."""
+    root = tmp_path_factory.mktemp("ckpt")
+    for variant in ("plain", "offsets"):
+        train_one(
+            "goalie",
+            variant,
+            root,
+            episodes=16,
+            steps=10,
+            width=16,
+            channel_hidden=32,
+            batch_size=32,
+            log_every=0,
+        )
+    return root
+
+
+def test_method_table_maps_methods_to_engine_modes_and_checkpoints():
+    m = delays.METHODS
+    assert list(m) == ["sync", "naive", "rtc", "bid", "vlash", "vlash_no_offsets"]
+    assert (m["bid"].mode, m["bid"].rtc_method) == ("rtc", "bid")
+    assert (m["rtc"].mode, m["rtc"].rtc_method) == ("rtc", "guided")
+    assert (m["vlash"].mode, m["vlash"].variant) == ("vlash", "offsets")
+    assert (m["vlash_no_offsets"].mode, m["vlash_no_offsets"].variant) == ("vlash", "plain")
+    assert {m[k].variant for k in ("sync", "naive", "rtc", "bid")} == {"plain"}
+
+
+def test_grid_has_both_panels_sync_at_zero_delay_and_no_duplicates():
+    pts = delays.grid(["sync", "naive"], [0, 1, 2, 3, 4], [1, 2, 4, 7], 1)
+    assert len(pts) == len(set(pts))
+    assert {d for name, d, _ in pts if name == "sync"} == {0}
+    assert {k for name, _, k in pts if name == "sync"} == {1, 2, 3, 4, 7}
+    assert ("naive", 4, 4) in pts and ("naive", 1, 7) in pts and ("naive", 0, 1) in pts
+
+
+def test_bad_names_and_impossible_horizons_list_the_valid_choices():
+    with pytest.raises(ValueError, match="valid methods") as e:
+        delays.method("fast")
+    assert "vlash_no_offsets" in str(e.value)
+    with pytest.raises(ValueError, match=r"valid K: 1\.\.4"):
+        delays.grid(["naive"], [4], [5], 4)  # K=5 at Δ=4 > H - Δ
+    with pytest.raises(ValueError, match=r"valid K: 1\.\.6"):
+        delays.grid(["bid"], [0], [7], 2)
+    assert delays.grid(["vlash"], [4], [8], 4)  # vlash can run K up to H
+
+
+def test_ci95_is_the_normal_interval():
+    assert delays.ci95(0.5, 1024) == pytest.approx(1.96 * 0.5 / 32)
+    assert delays.ci95(1.0, 100) == 0.0
+
+
+def test_cli_rejects_unknown_task_and_method(capsys, ckpts):
+    with pytest.raises(SystemExit):
+        delays.main(["--tasks", "pong", "--checkpoints", str(ckpts)])
+    err = capsys.readouterr().err
+    assert "unknown task 'pong'" in err and "whack_a_mole" in err
+    with pytest.raises(SystemExit):
+        delays.main(["--tasks", "goalie", "--methods", "magic", "--checkpoints", str(ckpts)])
+    assert "valid methods" in capsys.readouterr().err
+    with pytest.raises(SystemExit):  # catch has no checkpoint here: says how to train it
+        delays.main(["--tasks", "catch", "--checkpoints", str(ckpts)])
+    assert "python -m vlash.bench.delays_train --tasks catch" in capsys.readouterr().err
+
+
+def test_checkpoint_of_the_wrong_task_or_action_kind_is_refused(ckpts):
+    path = checkpoint_dir(ckpts, "goalie", "plain")
+    with pytest.raises(ValueError, match="trained on task 'goalie', not 'catch'"):
+        fm.load_checkpoint(path, task="catch")
+    with pytest.raises(ValueError, match="'delta' actions"):
+        fm.load_checkpoint(path, task="goalie", action_kind="absolute")
+    with pytest.raises(ValueError, match="valid"):
+        fm.load_checkpoint(path, width=8)
+    policy, meta = fm.load_checkpoint(path, task="goalie", action_kind="delta", rtc_method="bid")
+    assert meta["max_offset"] == 0 and policy.cfg.rtc_method == "bid"
+    assert checkpoint_dir(ckpts, "goalie", "offsets").joinpath("config.json").is_file()
+    assert json.loads(
+        checkpoint_dir(ckpts, "goalie", "offsets").joinpath("config.json").read_text()
+    )["trained_offsets"] == [0, 1, 2, 3, 4]
+
+
+def test_checkpoint_round_trip_gives_the_same_chunks(ckpts, tmp_path):
+    policy, meta = fm.load_checkpoint(checkpoint_dir(ckpts, "goalie", "offsets"))
+    fm.save_checkpoint(policy, tmp_path / "copy", {k: meta[k] for k in ("task", "max_offset")})
+    again, _ = fm.load_checkpoint(tmp_path / "copy", task="goalie")
+    obs = {
+        "observation.state": np.zeros((3, 2)),
+        "observation.environment_state": np.ones((3, policy.cfg.env_dim)),
+    }
+    policy.generator.manual_seed(5)
+    again.generator.manual_seed(5)
+    np.testing.assert_allclose(policy.infer(obs), again.infer(obs), atol=1e-6)
+
+
+def test_sweep_end_to_end_writes_csv_json_png(ckpts, tmp_path):
+    out = tmp_path / "out"
+    args = ["--tasks", "goalie", "--n", "8", "--delays", "2", "--horizons", "3", "--jobs", "1"]
+    args += ["--checkpoints", str(ckpts), "--out", str(out), "--json", str(tmp_path / "r.json")]
+    assert delays.main(args) == 0
+    data = json.loads((tmp_path / "r.json").read_text())
+    res = data["results"]
+    assert {r["method"] for r in res} == set(delays.METHODS)
+    assert {r["task"] for r in res} == {"goalie", "mean"}
+    for r in res:
+        assert set(r) >= {"task", "method", "delay", "horizon", "success_rate", "ci95", "n"}
+        assert 0.0 <= r["success_rate"] <= 1.0 and r["n"] == 8
+    assert {(r["delay"], r["horizon"]) for r in res if r["method"] == "naive"} == {(2, 2), (1, 3)}
+    assert all(r["delay"] == 0 for r in res if r["method"] == "sync")
+    assert data["throughput"]["env_steps_per_s"] > 0 and data["throughput"]["policy_calls"] > 0
+    assert (out / "delays.png").stat().st_size > 10_000
+    assert (out / "delays.csv").read_text().count("\n") == len(res) + 1
+    # --resume reuses every finished point (nothing re-run) and reproduces the results
+    assert delays.main(["--resume", *args]) == 0
+    again = json.loads((tmp_path / "r.json").read_text())
+    assert again["throughput"]["points"] == 0
+    assert again["throughput"]["resumed_points"] == len([r for r in res if r["task"] != "mean"])
+    assert again["results"] == res
