@@ -249,7 +249,7 @@ class LeRobotTrainable(nn.Module):
             self.state_projection = zero_state_projection(base) if pi05_state_projection else None
             self.backbone = Pi05Backbone(base.model, self.state_projection)
         else:
-            raise NotImplementedError(
+            raise ValueError(
                 f"no packed adapter for {kind}; available: PI0Policy, PI05Policy, SmolVLAPolicy"
             )
 
@@ -369,8 +369,8 @@ def load_policy(
     from lerobot.policies.factory import make_pre_post_processors
 
     if policy_type not in _POLICY_CLASSES:
-        raise NotImplementedError(
-            f"policy type {policy_type!r} has no vlash adapter yet; available: {sorted(_POLICY_CLASSES)}"
+        raise ValueError(
+            f"policy type {policy_type!r} has no vlash adapter; available: {sorted(_POLICY_CLASSES)}"
         )
     module, name = _POLICY_CLASSES[policy_type]
     cls = getattr(importlib.import_module(module), name)
@@ -430,7 +430,7 @@ class LeRobotChunkPolicy:
         import numpy as np
 
         if rtc is not None:
-            raise NotImplementedError("LeRobotChunkPolicy does not run RTC guidance")
+            raise ValueError("LeRobotChunkPolicy does not run RTC guidance (supports_rtc is False)")
         batch: dict[str, Any] = {}
         for key, value in observation.items():
             if key == _features.TASK:

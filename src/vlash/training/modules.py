@@ -77,10 +77,6 @@ def build_trainable(cfg: TrainConfig, dataset: _offsets.OffsetDataset) -> nn.Mod
         if cfg.lora.enabled:
             model = _lora.apply_lora(model, cfg.lora)
         return SmallVLATrainable(model, vla_config, normalizer)
-    try:
-        from vlash.policies import lerobot_adapters
-    except ImportError as e:  # pragma: no cover - depends on the optional adapters module
-        raise NotImplementedError(
-            f"policy type {p.type!r} needs vlash.policies.lerobot_adapters"
-        ) from e
+    from vlash.policies import lerobot_adapters
+
     return lerobot_adapters.build_trainable(cfg, dataset)

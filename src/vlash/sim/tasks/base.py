@@ -199,7 +199,7 @@ class ArmTask(abc.ABC):
         canvas.disks(ee, 0.05, (30, 30, 120))
 
 
-class ScriptedExpert:
+class ScriptedExpert(abc.ABC):
     """An analytic planner that returns action chunks (implements ChunkPolicy).
 
     It reads only the observation (joint positions + world vector) and the task's static
@@ -244,9 +244,9 @@ class ScriptedExpert:
         q_goal = _arm.inverse_kinematics(self.config.arm, goals, q_ref=q0[:, None, :])
         return _arm.plan_joint_path(self.config.arm, q0, q_goal, self.config.dt)
 
+    @abc.abstractmethod
     def ee_goals(self, q0: np.ndarray, world: np.ndarray) -> np.ndarray:
         """[B, H, 2] where the end effector should head at each of the next H ticks."""
-        raise NotImplementedError
 
 
 def end_effector_of(cfg: TaskConfig, q: np.ndarray) -> np.ndarray:
