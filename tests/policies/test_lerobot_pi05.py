@@ -1,17 +1,15 @@
 """pi0.5 through the adapter (tiny random config, built offline like the pi0 test)."""
 
 import copy
-from unittest import mock
 
 import pytest
 import torch
 
 pytest.importorskip("transformers")
-from lerobot.configs.types import FeatureType, PolicyFeature  # noqa: E402
 from lerobot.policies.pi05 import modeling_pi05  # noqa: E402
 from lerobot.policies.pi05.configuration_pi05 import PI05Config  # noqa: E402
-from transformers.models.auto import CONFIG_MAPPING  # noqa: E402
 
+from tests.policies.tiny_pi import build_tiny_pi  # noqa: E402
 from vlash.core import features  # noqa: E402
 from vlash.policies import lerobot_adapters as la  # noqa: E402
 from vlash.policies import packed_flow  # noqa: E402
@@ -19,45 +17,17 @@ from vlash.policies import packed_flow  # noqa: E402
 H, A, WIDTH = 4, 8, 64
 
 
-def _tiny_paligemma():
-    c = CONFIG_MAPPING["paligemma"]()
-    c.vision_config.hidden_size = 32
-    c.vision_config.num_hidden_layers = 1
-    c.vision_config.num_attention_heads = 2
-    c.vision_config.patch_size = 8
-    return c
-
-
 @pytest.fixture(scope="module")
 def pi05():
-    torch.manual_seed(0)
-    tiny = modeling_pi05.GemmaConfig(
-        width=WIDTH, depth=1, mlp_dim=128, num_heads=8, num_kv_heads=1, head_dim=8
-    )
-    cfg = PI05Config(
-        chunk_size=H,
-        n_action_steps=H,
+    return build_tiny_pi(
+        modeling_pi05,
+        PI05Config,
+        "PI05Policy",
+        horizon=H,
+        action_dim=A,
         max_state_dim=8,
-        max_action_dim=A,
-        image_resolution=(32, 32),
-        dtype="float32",
-        device="cpu",
-        input_features={
-            "observation.state": PolicyFeature(FeatureType.STATE, (3,)),
-            "observation.images.top": PolicyFeature(FeatureType.VISUAL, (3, 32, 32)),
-        },
-        output_features={"action": PolicyFeature(FeatureType.ACTION, (A,))},
+        width=WIDTH,
     )
-    mapping = {"paligemma": _tiny_paligemma, "gemma": CONFIG_MAPPING["gemma"]}
-    with (
-        mock.patch.object(modeling_pi05, "get_gemma_config", lambda _v: tiny),
-        mock.patch.object(modeling_pi05, "CONFIG_MAPPING", mapping),
-    ):
-        policy = modeling_pi05.PI05Policy(cfg)
-    policy.model.paligemma_with_expert.paligemma.model.multi_modal_projector.linear = (
-        torch.nn.Linear(32, WIDTH)
-    )
-    return policy.eval()
 
 
 def _batch(b=2, n=3, seed=0):
