@@ -133,7 +133,27 @@ def column_stats(x: torch.Tensor) -> dict[str, np.ndarray]:
     return {"mean": a.mean(0), "std": a.std(0), "min": a.min(0), "max": a.max(0)}
 
 
-class TrajectorySource:
+class _ColumnSource:
+    """State/action columns held in memory as tensors, with episode (start, end) rows."""
+
+    _state: torch.Tensor
+    _action: torch.Tensor
+    _bounds: tuple[np.ndarray, np.ndarray]
+
+    @property
+    def state(self) -> torch.Tensor:
+        return self._state
+
+    @property
+    def action(self) -> torch.Tensor:
+        return self._action
+
+    @property
+    def episode_bounds(self) -> tuple[np.ndarray, np.ndarray]:
+        return self._bounds
+
+
+class TrajectorySource(_ColumnSource):
     """Frame source over in-memory trajectories (tests, benchmarks, simulated data)."""
 
     def __init__(self, trajectories: Sequence[Trajectory], state_key: str = _features.STATE):
@@ -163,18 +183,6 @@ class TrajectorySource:
             np.arange(len(trajectories)), np.diff(np.r_[0, self._bounds[1]])
         )
 
-    @property
-    def state(self) -> torch.Tensor:
-        return self._state
-
-    @property
-    def action(self) -> torch.Tensor:
-        return self._action
-
-    @property
-    def episode_bounds(self) -> tuple[np.ndarray, np.ndarray]:
-        return self._bounds
-
     def observation(self, row: int) -> dict[str, Any]:
         obs: dict[str, Any] = {n: im[row] for n, im in self._images.items()}
         obs[_features.TASK] = self._tasks[int(self._episode_of_row[row])]
@@ -187,7 +195,7 @@ class TrajectorySource:
         }
 
 
-class LeRobotSource:
+class LeRobotSource(_ColumnSource):
     """Frame source over a LeRobotDataset v3.0. State and action columns are read once into
     tensors; images and the task come from LeRobot's own `__getitem__` at frame t."""
 
@@ -219,18 +227,6 @@ class LeRobotSource:
         from lerobot.datasets.lerobot_dataset import LeRobotDataset
 
         return cls(LeRobotDataset(repo_id, root=root, **kwargs))
-
-    @property
-    def state(self) -> torch.Tensor:
-        return self._state
-
-    @property
-    def action(self) -> torch.Tensor:
-        return self._action
-
-    @property
-    def episode_bounds(self) -> tuple[np.ndarray, np.ndarray]:
-        return self._bounds
 
     def observation(self, row: int) -> dict[str, Any]:
         item = self.dataset[row]
