@@ -98,7 +98,9 @@ class SmolVLABackbone:
 
         images, img_masks, lang_tokens, lang_masks = observation
         if getattr(self.model, "prefix_length", -1) > 0:
-            raise NotImplementedError("packed SmolVLA needs prefix_length <= 0 (no prefix padding)")
+            raise ValueError(
+                "packed SmolVLA supports only an unpadded prefix: set config.prefix_length <= 0"
+            )
         b, n = state.shape[:2]
         h = x_t.shape[2]
         # a [B, N, S] state embeds as N state tokens after the language (SmolVLA's own code)
