@@ -3,7 +3,7 @@ import json
 import numpy as np
 import pytest
 
-from vlash.bench import delays
+from vlash.bench import delays, delays_train
 from vlash.bench.delays_train import checkpoint_dir, train_one
 from vlash.policies import flow_mixer as fm
 
@@ -126,3 +126,18 @@ def test_sweep_end_to_end_writes_csv_json_png(ckpts, tmp_path):
     assert again["throughput"]["points"] == 0
     assert again["throughput"]["resumed_points"] == len([r for r in res if r["task"] != "mean"])
     assert again["results"] == res
+
+
+def test_checkpoints_from_another_disturbance_are_refused(capsys, ckpts):
+    """The demos' disturbance is part of what a checkpoint learned: the sweep will not run
+    it at another level, and the training cache will not silently reuse it."""
+    meta = json.loads(checkpoint_dir(ckpts, "goalie", "plain").joinpath("config.json").read_text())
+    assert meta["disturbance"] == delays_train.DISTURBANCE
+    with pytest.raises(SystemExit):
+        delays.main(["--tasks", "goalie", "--checkpoints", str(ckpts), "--disturbance", "1"])
+    err = capsys.readouterr().err
+    assert f"disturbance {delays_train.DISTURBANCE} but the sweep runs at 1.0" in err
+    with pytest.raises(ValueError, match="pass --force"):
+        train_one("goalie", "plain", ckpts, disturbance=1.0, steps=1, log_every=0)
+    # checkpoints written before the level was recorded were trained at the task default
+    assert delays_train.checkpoint_disturbance({}) == 1.0

@@ -105,14 +105,18 @@ def grid(
 
 
 class PolicyCache:
-    """Loads each (task, variant, rtc_method) checkpoint once."""
+    """Loads each (task, variant, rtc_method) checkpoint once; refuses one whose demos were
+    recorded at another disturbance than the sweep runs at."""
 
-    def __init__(self, checkpoints: str | Path):
+    def __init__(self, checkpoints: str | Path, disturbance: float | None = None):
+        from vlash.bench.delays_train import DISTURBANCE
+
         self.root = Path(checkpoints)
+        self.disturbance = DISTURBANCE if disturbance is None else float(disturbance)
         self._cache: dict[tuple[str, str, str], Any] = {}
 
     def get(self, task: str, m: Method, action_kind: str = "delta"):
-        from vlash.bench.delays_train import checkpoint_dir
+        from vlash.bench.delays_train import checkpoint_dir, checkpoint_disturbance
         from vlash.policies import flow_mixer as fm
 
         key = (task, m.variant, m.rtc_method)
@@ -126,6 +130,13 @@ class PolicyCache:
             policy, meta = fm.load_checkpoint(
                 path, task=task, action_kind=action_kind, rtc_method=m.rtc_method
             )
+            if checkpoint_disturbance(meta) != self.disturbance:
+                raise ValueError(
+                    f"{path} was trained on demos at disturbance {checkpoint_disturbance(meta)}"
+                    f" but the sweep runs at {self.disturbance}: pass --disturbance "
+                    f"{checkpoint_disturbance(meta)}, or train a matching cache with: python -m "
+                    f"vlash.bench.delays_train --disturbance {self.disturbance} --out DIR"
+                )
             self._cache[key] = (policy, meta)
         return self._cache[key]
 
@@ -141,7 +152,9 @@ def evaluate_point(
     m = method(name)
     policy, meta = policies.get(task_name, m)
     policy.generator.manual_seed(seed + 1)
-    task = _tasks.make_task(task_name, n, action_kind="delta", seed=seed)
+    task = _tasks.make_task(
+        task_name, n, action_kind="delta", seed=seed, disturbance=policies.disturbance
+    )
     offsets = tuple(meta["trained_offsets"]) if name == "vlash" else None
     start = time.perf_counter()
     success, tl = run_engine(
@@ -163,6 +176,7 @@ def evaluate_point(
         "success_rate": p,
         "ci95": ci95(p, n),
         "n": n,
+        "disturbance": policies.disturbance,
         "env_steps": n * len(tl.ticks),
         "policy_calls": len(tl.inferences),
         "wall_s": wall,
@@ -172,13 +186,13 @@ def evaluate_point(
 _WORKER_POLICIES: PolicyCache | None = None
 
 
-def _init_worker(checkpoints: str) -> None:
+def _init_worker(checkpoints: str, disturbance: float) -> None:
     """Per process: one torch thread, one policy cache."""
     import torch
 
     global _WORKER_POLICIES
     torch.set_num_threads(1)
-    _WORKER_POLICIES = PolicyCache(checkpoints)
+    _WORKER_POLICIES = PolicyCache(checkpoints, disturbance)
 
 
 def _point(item: tuple[str, str, int, int], n: int, seed: int) -> dict[str, Any]:
@@ -303,7 +317,7 @@ def summary(results: list[dict], cfg) -> dict[str, Any]:
 
 
 def main(argv: list[str] | None = None) -> int:
-    from vlash.bench.delays_train import DEFAULT_OUT
+    from vlash.bench.delays_train import DEFAULT_OUT, DISTURBANCE
     from vlash.sim import tasks as _tasks
 
     p = argparse.ArgumentParser(prog="vlash bench delays", description=__doc__.splitlines()[0])
@@ -315,6 +329,12 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--horizons", nargs="*", type=int, default=None)
     p.add_argument("--horizon-delay", type=int, default=HORIZON_PANEL_DELAY)
     p.add_argument("--checkpoints", default=DEFAULT_OUT)
+    p.add_argument(
+        "--disturbance",
+        type=float,
+        default=DISTURBANCE,
+        help="task disturbance level; must match the checkpoints' demos",
+    )
     p.add_argument("--out", default="outputs/delays")
     p.add_argument("--json", default=None)
     p.add_argument("--seed", type=int, default=0)
@@ -340,8 +360,10 @@ def main(argv: list[str] | None = None) -> int:
             raise ValueError("delays must be >= 0")
         if cfg.n < 1 or cfg.jobs < 1:
             raise ValueError("--n and --jobs must be >= 1")
+        if cfg.disturbance < 0:
+            raise ValueError("--disturbance must be >= 0")
         points = grid(methods, cfg.delays, cfg.horizons, cfg.horizon_delay)
-        policies = PolicyCache(cfg.checkpoints)
+        policies = PolicyCache(cfg.checkpoints, cfg.disturbance)
         for t in tasks:  # fail before running anything if a checkpoint is missing or wrong
             for name in methods:
                 policies.get(t, method(name))
@@ -359,7 +381,8 @@ def main(argv: list[str] | None = None) -> int:
     if cfg.resume and partial.is_file():
         for line in partial.read_text().splitlines():
             r = json.loads(line)
-            if r["n"] == cfg.n and r["task"] in tasks and r["method"] in methods:
+            same = r["n"] == cfg.n and r.get("disturbance", 1.0) == cfg.disturbance
+            if same and r["task"] in tasks and r["method"] in methods:
                 results.append(r)
     elif partial.exists():
         partial.unlink()
@@ -379,7 +402,7 @@ def main(argv: list[str] | None = None) -> int:
     start = time.perf_counter()
     bar = tqdm(total=len(items), desc=f"bench delays (jobs={cfg.jobs})", unit="pt")
     if cfg.jobs <= 1:
-        _init_worker(cfg.checkpoints)
+        _init_worker(cfg.checkpoints, cfg.disturbance)
         for item in items:
             bar.set_postfix_str("{} {} Δ={} K={}".format(*item))
             record(_point(item, cfg.n, cfg.seed))
@@ -392,7 +415,7 @@ def main(argv: list[str] | None = None) -> int:
             cfg.jobs,
             mp_context=mp.get_context("spawn"),
             initializer=_init_worker,
-            initargs=(cfg.checkpoints,),
+            initargs=(cfg.checkpoints, cfg.disturbance),
         ) as pool:
             futures = [pool.submit(_point, item, cfg.n, cfg.seed) for item in items]
             for fut in futures:
@@ -435,6 +458,7 @@ def main(argv: list[str] | None = None) -> int:
             "horizon_delay": cfg.horizon_delay,
             "quick": cfg.quick,
             "seed": cfg.seed,
+            "disturbance": cfg.disturbance,
             "H": HORIZON,
             "action_kind": "delta",
             "checkpoints": {

@@ -4,8 +4,9 @@
     python -m vlash.bench.delays_train --tasks goalie --variants offsets --steps 8000
 
 For each task: roll out the scripted expert (delta actions, zero delay, re-planning every
-tick) for `--episodes` episodes, keep the successful ones, and train the RTC paper's
-chunking flow policy (H=8, 4-block MLP-Mixer, flow matching) in two variants:
+tick, at disturbance `--disturbance`, default `DISTURBANCE`) for `--episodes` episodes, keep
+the successful ones, and train the RTC paper's chunking flow policy (H=8, 4-block MLP-Mixer,
+flow matching) in two variants:
 
     plain    no offset augmentation (the Sync / Naive / RTC / BID baselines and the
              "future state without offsets" ablation)
@@ -31,6 +32,12 @@ from vlash.sim import tasks as _tasks
 from vlash.sim.demos import rollout_batch
 
 DEFAULT_OUT = "outputs/delays/checkpoints"
+DISTURBANCE = 0.25
+"""The suite's disturbance level for the benchmark (task default: 1). Chosen from the scripted
+experts (`python -m vlash.sim.delay_sweep --disturbance ...`): at 0.25 the naive expert still
+fails at Δ >= 2 while an execution-time-aware expert stays within a few points of sync for
+Δ <= 2; at 1 even that expert is 9 points below sync at Δ = 2 and 33 at Δ = 4, so no policy
+could meet the benchmark's targets (docs: README, "Success vs delay")."""
 VARIANTS = {"plain": 0, "offsets": 4}
 """variant -> max_offset used in training."""
 DEFAULT_STEPS = {"plain": 2000, "offsets": 8000}
@@ -43,11 +50,22 @@ def checkpoint_dir(out: str | Path, task: str, variant: str, action_kind: str = 
     return Path(out) / f"{task}-{action_kind}-{variant}"
 
 
+def checkpoint_disturbance(meta: dict) -> float:
+    """The disturbance a checkpoint's demos were recorded at (1.0 before it was recorded)."""
+    return float(meta.get("disturbance", 1.0))
+
+
 def expert_episodes(
-    task_name: str, num_episodes: int, action_kind: str = "delta", seed: int = 0
+    task_name: str,
+    num_episodes: int,
+    action_kind: str = "delta",
+    seed: int = 0,
+    disturbance: float = DISTURBANCE,
 ) -> list[fm.Episode]:
     """`num_episodes` successful zero-delay expert episodes (batched rollouts)."""
-    task = _tasks.make_task(task_name, min(num_episodes, 1024), action_kind=action_kind)
+    task = _tasks.make_task(
+        task_name, min(num_episodes, 1024), action_kind=action_kind, disturbance=disturbance
+    )
     expert = _tasks.make_expert(task)
     out: list[fm.Episode] = []
     batch = 0
@@ -78,6 +96,7 @@ def train_one(
     lr: float = 1e-3,
     seed: int = 0,
     action_kind: str = "delta",
+    disturbance: float = DISTURBANCE,
     force: bool = False,
     log_every: int = 500,
     data: list[fm.Episode] | None = None,
@@ -85,11 +104,18 @@ def train_one(
     """Train (or reuse) one checkpoint; returns its directory."""
     path = checkpoint_dir(out, task_name, variant, action_kind)
     if (path / fm.CONFIG_FILE).is_file() and not force:
+        cached = checkpoint_disturbance(json.loads((path / fm.CONFIG_FILE).read_text()))
+        if cached != disturbance:
+            raise ValueError(
+                f"{path} was trained at disturbance {cached}, not {disturbance}: "
+                "pass --force to retrain it or --out for another cache"
+            )
         print(f"{path}: cached", flush=True)
         return path
     torch.set_num_threads(1)
     start = time.perf_counter()
-    data = data if data is not None else expert_episodes(task_name, episodes, action_kind, seed)
+    if data is None:
+        data = expert_episodes(task_name, episodes, action_kind, seed, disturbance)
     ep = data[0]
     cfg = fm.FlowMixerConfig(
         state_dim=ep.state.shape[1],
@@ -114,6 +140,7 @@ def train_one(
     meta = {
         "task": task_name,
         "variant": variant,
+        "disturbance": disturbance,
         "max_offset": max_offset,
         "trained_offsets": list(range(max_offset + 1)),
         "train": {
@@ -144,6 +171,7 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--width", type=int, default=48)
     p.add_argument("--channel-hidden", type=int, default=128)
     p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--disturbance", type=float, default=DISTURBANCE)
     p.add_argument("--force", action="store_true")
     args = p.parse_args(argv)
     for name in args.tasks:
@@ -156,7 +184,9 @@ def main(argv: list[str] | None = None) -> int:
         data = None
         for v in args.variants:
             if not (checkpoint_dir(args.out, name, v) / fm.CONFIG_FILE).is_file() or args.force:
-                data = data or expert_episodes(name, args.episodes, seed=args.seed)
+                data = data or expert_episodes(
+                    name, args.episodes, seed=args.seed, disturbance=args.disturbance
+                )
             path = train_one(
                 name,
                 v,
@@ -166,6 +196,7 @@ def main(argv: list[str] | None = None) -> int:
                 width=args.width,
                 channel_hidden=args.channel_hidden,
                 seed=args.seed,
+                disturbance=args.disturbance,
                 force=args.force,
                 data=data,
             )

@@ -1,14 +1,21 @@
-"""How the scripted experts degrade with inference delay (a quick measurement, not a test).
+"""How the scripted experts degrade with inference delay: the ceiling of each method.
 
-    python -m vlash.sim.delay_sweep --num-envs 1024
+    python -m vlash.sim.delay_sweep --num-envs 1024 --disturbance 0.25 [--json FILE]
 
 For each task and action kind, run by the runtime engine under the simulated clock
-(`vlash.sim.evaluate`): success in sync mode re-planning every tick (d0) and executing
-K = 4 actions per chunk (K4), then with inference taking d = 1..4 ticks and K = d actions
-per chunk (the benchmark protocol), in naive mode (chunk planned from a d-tick-old
-observation, its first d actions skipped) and in vlash mode (robot state rolled forward
-over the pending actions, the expert predicting the world d ticks past the observation:
-the best an execution-time-aware policy can do).
+(`vlash.sim.evaluate`), with the benchmark's protocol (inference takes Δ ticks, K = max(Δ,1)
+actions per chunk):
+
+    sync<K>      sync mode, K actions per chunk (the robot waits for inference)
+    naive<Δ>     chunk planned from a Δ-tick-old observation, its first Δ actions skipped
+    state<Δ>     vlash mode with an expert that ignores the delay: robot state rolled
+                 forward, the world treated as if it were still as observed (what a policy
+                 trained without offsets does with the future state)
+    vlash<Δ>     vlash mode with an expert that also predicts the world Δ ticks past the
+                 observation (`lead`): the best an execution-time-aware policy can do
+
+The gap sync - vlash at a delay is what no policy with that observation can recover: the
+world's unpredictable part. It sets the disturbance level of `vlash bench delays`.
 """
 
 from __future__ import annotations
@@ -16,44 +23,72 @@ from __future__ import annotations
 import argparse
 import time
 
+from vlash.report import machine, write_json
 from vlash.sim import tasks as _tasks
 from vlash.sim.evaluate import success_rate
 
 
-def sweep(name: str, kind: str, num_envs: int, seed: int, delays=(1, 2, 3, 4), open_loop: int = 4):
-    """Success rates; columns d0, K<open_loop>, naive<d>, vlash<d> (K = d)."""
-    task = _tasks.make_task(name, num_envs, action_kind=kind, seed=seed)
+def sweep(
+    name: str,
+    kind: str,
+    num_envs: int,
+    seed: int,
+    delays=(1, 2, 3, 4),
+    disturbance: float = 1.0,
+) -> dict[str, float]:
+    """Success rates keyed sync<K>, naive<Δ>, state<Δ>, vlash<Δ> (K = max(Δ,1))."""
+    task = _tasks.make_task(name, num_envs, action_kind=kind, seed=seed, disturbance=disturbance)
     expert = _tasks.make_expert(task)
-    row = {"d0": success_rate(task, expert, mode="sync", execution_horizon=1)}
-    row[f"K{open_loop}"] = success_rate(task, expert, mode="sync", execution_horizon=open_loop)
-    for mode in ("naive", "vlash"):
-        for d in delays:
-            expert.lead = d if mode == "vlash" else 0
-            row[f"{mode}{d}"] = success_rate(task, expert, mode=mode, delay=d, execution_horizon=d)
+    row = {}
+    for k in sorted({max(d, 1) for d in (0, *delays)}):
+        row[f"sync{k}"] = success_rate(task, expert, mode="sync", execution_horizon=k)
+    for d in delays:
+        for col, mode, lead in (
+            ("naive", "naive", 0),
+            ("state", "vlash", 0),
+            ("vlash", "vlash", d),
+        ):
+            expert.lead = lead
+            row[f"{col}{d}"] = success_rate(
+                task, expert, mode=mode, delay=d, execution_horizon=max(d, 1)
+            )
     expert.lead = 0
     return row
 
 
-def main() -> None:
+def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--num-envs", type=int, default=1024)
     parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--disturbance", type=float, default=1.0)
     parser.add_argument("--tasks", nargs="*", default=sorted(_tasks.TASKS))
     parser.add_argument("--kinds", nargs="*", default=["delta", "absolute"])
-    args = parser.parse_args()
+    parser.add_argument("--json", default=None)
+    args = parser.parse_args(argv)
+    for name in args.tasks:
+        _tasks.task_classes(name)
     header = None
+    rows = []
     for kind in args.kinds:
         for name in args.tasks:
             start = time.perf_counter()
-            row = sweep(name, kind, args.num_envs, args.seed)
+            row = sweep(name, kind, args.num_envs, args.seed, disturbance=args.disturbance)
+            rows.append({"task": name, "kind": kind, **row})
             if header is None:
                 header = list(row)
-                print(f"{'task':14s} {'kind':8s} " + " ".join(f"{h:>9s}" for h in header))
-            cells = " ".join(f"{row[h]:9.3f}" for h in header)
+                print(f"{'task':14s} {'kind':8s} " + " ".join(f"{h:>7s}" for h in header))
+            cells = " ".join(f"{row[h]:7.3f}" for h in header)
             print(
                 f"{name:14s} {kind:8s} {cells}   ({time.perf_counter() - start:.1f}s)", flush=True
             )
+        means = {h: sum(r[h] for r in rows if r["kind"] == kind) / len(args.tasks) for h in header}
+        rows.append({"task": "mean", "kind": kind, **means})
+        print(f"{'mean':14s} {kind:8s} " + " ".join(f"{means[h]:7.3f}" for h in header))
+    if args.json:
+        config = {k: v for k, v in vars(args).items() if k != "json"}
+        write_json(args.json, {"config": config, "machine": machine(), "results": rows})
+    return 0
 
 
 if __name__ == "__main__":
-    main()
+    raise SystemExit(main())
