@@ -1,8 +1,9 @@
 """`vlash bench delays`: success vs inference delay on the dynamic-task suite.
 
-The VLASH paper's Kinetix protocol on our five tasks (20 Hz, delta actions), every rollout
-executed by the runtime engine under the batched simulated clock (inference takes exactly
-Δ ticks; `vlash.sim.evaluate`):
+The VLASH paper's Kinetix protocol on our five tasks (20 Hz, delta actions, disturbance
+`--disturbance`, default `vlash.bench.delays_train.DISTURBANCE`), every rollout executed by
+the runtime engine under the batched simulated clock (inference takes exactly Δ ticks;
+`vlash.sim.evaluate`):
 
     panel "delay":   Δ in 0..4 with execution horizon K = max(Δ, 1)
     panel "horizon": K in 1..7 at Δ = 1
