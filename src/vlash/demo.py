@@ -307,6 +307,7 @@ def _run_flow(cfg: DemoConfig) -> dict:
     from vlash.runtime.engine import Engine, EngineConfig
     from vlash.runtime.plot import plot_timelines
     from vlash.runtime.workers import ProcessWorker, SimulatedDelayWorker, ThreadWorker
+    from vlash.bench.delays_train import checkpoint_disturbance
     from vlash.sim import tasks as _tasks
 
     ckpt = Path(cfg.checkpoint) if cfg.checkpoint else DEFAULT_CHECKPOINT
@@ -349,6 +350,7 @@ def _run_flow(cfg: DemoConfig) -> dict:
     events = cfg.events if cfg.events is not None else [12, 24, 36]
     ticks = cfg.ticks or task_cfg.episode_steps + 1
     offsets = tuple(meta.get("trained_offsets") or ()) or None
+    disturbance = checkpoint_disturbance(meta)  # the world the policy was trained in
     factories = {
         role: FlowPolicyFactory(str(path), task_name, action_kind, inference_ms / 1e3)
         for role, path in (("vlash", ckpt), ("baseline", base_ckpt))
@@ -358,7 +360,9 @@ def _run_flow(cfg: DemoConfig) -> dict:
     bar = tqdm(cfg.modes, desc=f"vlash demo ({task_name}, {cfg.clock} clock)", unit="mode")
     for mode in bar:
         bar.set_postfix_str(f"{mode}: starting the inference worker")
-        task = _tasks.make_task(task_name, cfg.num_envs, action_kind=action_kind, seed=cfg.seed)
+        task = _tasks.make_task(
+            task_name, cfg.num_envs, action_kind, cfg.seed, disturbance=disturbance
+        )
         robot = RecordingTask(task, min(cfg.gif_envs, cfg.num_envs))
         role = "vlash" if mode == "vlash" else "baseline"
         factory = factories[role]
