@@ -302,12 +302,12 @@ def write_gif(
 def _run_flow(cfg: DemoConfig) -> dict:
     from tqdm import tqdm
 
+    from vlash.bench.delays_train import checkpoint_disturbance
     from vlash.policies import flow_mixer as fm
     from vlash.runtime.clock import SimClock, WallClock
     from vlash.runtime.engine import Engine, EngineConfig
     from vlash.runtime.plot import plot_timelines
     from vlash.runtime.workers import ProcessWorker, SimulatedDelayWorker, ThreadWorker
-    from vlash.bench.delays_train import checkpoint_disturbance
     from vlash.sim import tasks as _tasks
 
     ckpt = Path(cfg.checkpoint) if cfg.checkpoint else DEFAULT_CHECKPOINT
