@@ -139,5 +139,8 @@ def test_checkpoints_from_another_disturbance_are_refused(capsys, ckpts):
     assert f"disturbance {delays_train.DISTURBANCE} but the sweep runs at 1.0" in err
     with pytest.raises(ValueError, match="pass --force"):
         train_one("goalie", "plain", ckpts, disturbance=1.0, steps=1, log_every=0)
+    with pytest.raises(SystemExit):
+        delays_train.main(["--tasks", "goalie", "--out", str(ckpts), "--disturbance", "1"])
+    assert "was trained at disturbance 0.25, not 1.0" in capsys.readouterr().err
     # checkpoints written before the level was recorded were trained at the task default
     assert delays_train.checkpoint_disturbance({}) == 1.0

@@ -36,7 +36,7 @@ DISTURBANCE = 0.25
 """The suite's disturbance level for the benchmark (task default: 1). Chosen from the scripted
 experts (`python -m vlash.sim.delay_sweep --disturbance ...`): at 0.25 the naive expert still
 fails at Δ >= 2 while an execution-time-aware expert stays within a few points of sync for
-Δ <= 2; at 1 even that expert is 9 points below sync at Δ = 2 and 33 at Δ = 4, so no policy
+Δ <= 2; at 1 even that expert is 10 points below sync at Δ = 2 and 33 at Δ = 4, so no policy
 could meet the benchmark's targets (docs: README, "Success vs delay")."""
 VARIANTS = {"plain": 0, "offsets": 4}
 """variant -> max_offset used in training."""
@@ -187,19 +187,22 @@ def main(argv: list[str] | None = None) -> int:
                 data = data or expert_episodes(
                     name, args.episodes, seed=args.seed, disturbance=args.disturbance
                 )
-            path = train_one(
-                name,
-                v,
-                args.out,
-                episodes=args.episodes,
-                steps=args.steps or DEFAULT_STEPS[v],
-                width=args.width,
-                channel_hidden=args.channel_hidden,
-                seed=args.seed,
-                disturbance=args.disturbance,
-                force=args.force,
-                data=data,
-            )
+            try:
+                path = train_one(
+                    name,
+                    v,
+                    args.out,
+                    episodes=args.episodes,
+                    steps=args.steps or DEFAULT_STEPS[v],
+                    width=args.width,
+                    channel_hidden=args.channel_hidden,
+                    seed=args.seed,
+                    disturbance=args.disturbance,
+                    force=args.force,
+                    data=data,
+                )
+            except ValueError as e:  # a cached checkpoint of another disturbance
+                p.error(str(e))
             summary[path.name] = json.loads((path / fm.CONFIG_FILE).read_text())["train"]
     print(json.dumps(summary, indent=2))
     return 0
