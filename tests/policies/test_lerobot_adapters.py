@@ -7,10 +7,10 @@ pytest.importorskip("transformers")
 from lerobot.policies.pi0 import modeling_pi0  # noqa: E402
 from lerobot.policies.pi0.configuration_pi0 import PI0Config  # noqa: E402
 
+from tests.policies.packed_checks import assert_no_cross_branch_leakage, lerobot_batch  # noqa: E402
 from tests.policies.tiny_pi import build_tiny_pi  # noqa: E402
 from vlash.core import features  # noqa: E402
 from vlash.policies import lerobot_adapters as la  # noqa: E402
-from vlash.policies import packed_flow  # noqa: E402
 
 H, A, S, WIDTH = 4, 8, 8, 64
 
@@ -22,17 +22,8 @@ def pi0():
     )
 
 
-def _batch(b=2, n=3, seed=0):
-    g = torch.Generator().manual_seed(seed)
-    lang_mask = torch.ones(b, 5, dtype=torch.bool)
-    lang_mask[1, 3:] = False  # a padded prompt
-    return {
-        "observation.images.top": torch.rand(b, 3, 32, 32, generator=g),
-        la.OBS_LANGUAGE_TOKENS: torch.randint(0, 1000, (b, 5), generator=g),
-        la.OBS_LANGUAGE_ATTENTION_MASK: lang_mask,
-        features.STATE: torch.randn(b, n, 3, generator=g),
-        features.ACTION: torch.randn(b, n, H, A, generator=g),
-    }
+def _batch():
+    return lerobot_batch(H, A)
 
 
 def test_packed_loss_equals_per_offset_losses_and_lerobot_native_loss(pi0):
@@ -69,21 +60,7 @@ def test_packed_loss_equals_per_offset_losses_and_lerobot_native_loss(pi0):
 
 
 def test_no_cross_branch_gradient_leakage(pi0):
-    module = la.LeRobotTrainable(pi0)
-    x = module.inputs(_batch())
-    state = x["state"].clone().requires_grad_(True)
-    noise = torch.randn(x["actions"].shape, requires_grad=True)
-    t = torch.rand(2, 3)
-    out = packed_flow.packed_flow_loss(
-        module.backbone, x["observation"], state, x["actions"], noise=noise, time=t
-    )
-    for i in range(3):
-        gs, gn = torch.autograd.grad(out.per_branch[:, i].sum(), (state, noise), retain_graph=True)
-        for j in range(3):
-            if i == j:
-                assert gs[:, j].abs().sum() > 0 and gn[:, j].abs().sum() > 0
-            else:
-                assert torch.count_nonzero(gs[:, j]) == 0 and torch.count_nonzero(gn[:, j]) == 0
+    assert_no_cross_branch_leakage(la.LeRobotTrainable(pi0), _batch())
 
 
 def test_trainable_forward_backward_with_padding_masks(pi0):

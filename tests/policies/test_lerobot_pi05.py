@@ -9,10 +9,10 @@ pytest.importorskip("transformers")
 from lerobot.policies.pi05 import modeling_pi05  # noqa: E402
 from lerobot.policies.pi05.configuration_pi05 import PI05Config  # noqa: E402
 
+from tests.policies.packed_checks import assert_no_cross_branch_leakage, lerobot_batch  # noqa: E402
 from tests.policies.tiny_pi import build_tiny_pi  # noqa: E402
 from vlash.core import features  # noqa: E402
 from vlash.policies import lerobot_adapters as la  # noqa: E402
-from vlash.policies import packed_flow  # noqa: E402
 
 H, A, WIDTH = 4, 8, 64
 
@@ -30,17 +30,8 @@ def pi05():
     )
 
 
-def _batch(b=2, n=3, seed=0):
-    g = torch.Generator().manual_seed(seed)
-    mask = torch.ones(b, 6, dtype=torch.bool)
-    mask[0, 4:] = False
-    return {
-        "observation.images.top": torch.rand(b, 3, 32, 32, generator=g),
-        la.OBS_LANGUAGE_TOKENS: torch.randint(0, 1000, (b, 6), generator=g),
-        la.OBS_LANGUAGE_ATTENTION_MASK: mask,
-        features.STATE: torch.randn(b, n, 3, generator=g),
-        features.ACTION: torch.randn(b, n, H, A, generator=g),
-    }
+def _batch():
+    return lerobot_batch(H, A, prompt_len=6, padded=(0, 4))
 
 
 @pytest.mark.parametrize("projection", [False, True])
@@ -84,17 +75,5 @@ def test_state_projection_makes_offset_state_count_without_leakage(pi05):
             torch.nn.init.normal_(p, std=0.1)
     module = la.LeRobotTrainable(pi05, pi05_state_projection=True)
     torch.nn.init.normal_(module.state_projection.weight, std=0.5)
-    x = module.inputs(_batch())
-    state = x["state"].clone().requires_grad_(True)
-    noise = torch.randn(x["actions"].shape, requires_grad=True)
-    out = packed_flow.packed_flow_loss(
-        module.backbone, x["observation"], state, x["actions"], noise=noise, time=torch.rand(2, 3)
-    )
-    for i in range(3):
-        gs, gn = torch.autograd.grad(out.per_branch[:, i].sum(), (state, noise), retain_graph=True)
-        for j in range(3):
-            if i == j:
-                assert gs[:, j].abs().sum() > 0 and gn[:, j].abs().sum() > 0
-            else:
-                assert torch.count_nonzero(gs[:, j]) == 0 and torch.count_nonzero(gn[:, j]) == 0
+    assert_no_cross_branch_leakage(module, _batch())
     assert module.state_projection.weight in set(module.parameters())

@@ -14,9 +14,9 @@ from lerobot.policies.smolvla.modeling_smolvla import SmolVLAPolicy  # noqa: E40
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "policies"))
 from tiny_smolvlm import write_tiny_smolvlm  # noqa: E402
 
+from tests.policies.packed_checks import assert_no_cross_branch_leakage, lerobot_batch  # noqa: E402
 from vlash.core import features  # noqa: E402
 from vlash.policies import lerobot_adapters as la  # noqa: E402
-from vlash.policies import packed_flow  # noqa: E402
 
 H, A = 4, 8
 
@@ -46,17 +46,8 @@ def smolvla(tmp_path_factory):
     return SmolVLAPolicy(cfg).eval()
 
 
-def _batch(b=2, n=3, seed=0):
-    g = torch.Generator().manual_seed(seed)
-    lang_mask = torch.ones(b, 5, dtype=torch.bool)
-    lang_mask[1, 3:] = False
-    return {
-        "observation.images.top": torch.rand(b, 3, 32, 32, generator=g),
-        la.OBS_LANGUAGE_TOKENS: torch.randint(6, 90, (b, 5), generator=g),
-        la.OBS_LANGUAGE_ATTENTION_MASK: lang_mask,
-        features.STATE: torch.randn(b, n, 3, generator=g),
-        features.ACTION: torch.randn(b, n, H, A, generator=g),
-    }
+def _batch():
+    return lerobot_batch(H, A, vocab=(6, 90))
 
 
 def test_packed_loss_equals_per_offset_and_native_smolvla_loss(smolvla):
@@ -91,17 +82,4 @@ def test_packed_loss_equals_per_offset_and_native_smolvla_loss(smolvla):
 
 
 def test_no_cross_branch_gradient_leakage(smolvla):
-    module = la.LeRobotTrainable(smolvla)
-    x = module.inputs(_batch())
-    state = x["state"].clone().requires_grad_(True)
-    noise = torch.randn(x["actions"].shape, requires_grad=True)
-    out = packed_flow.packed_flow_loss(
-        module.backbone, x["observation"], state, x["actions"], noise=noise, time=torch.rand(2, 3)
-    )
-    for i in range(3):
-        gs, gn = torch.autograd.grad(out.per_branch[:, i].sum(), (state, noise), retain_graph=True)
-        for j in range(3):
-            if i == j:
-                assert gs[:, j].abs().sum() > 0 and gn[:, j].abs().sum() > 0
-            else:
-                assert torch.count_nonzero(gs[:, j]) == 0 and torch.count_nonzero(gn[:, j]) == 0
+    assert_no_cross_branch_leakage(la.LeRobotTrainable(smolvla), _batch())
