@@ -126,17 +126,19 @@ class PolicyCache:
             if not (path / fm.CONFIG_FILE).is_file():
                 raise FileNotFoundError(
                     f"no checkpoint {path}; train it with: python -m vlash.bench.delays_train "
-                    f"--tasks {task} --variants {m.variant} --out {self.root}"
+                    f"--tasks {task} --variants {m.variant} --out {self.root} "
+                    f"--disturbance {self.disturbance}"
                 )
             policy, meta = fm.load_checkpoint(
                 path, task=task, action_kind=action_kind, rtc_method=m.rtc_method
             )
-            if checkpoint_disturbance(meta) != self.disturbance:
+            trained_at = checkpoint_disturbance(meta)
+            if trained_at != self.disturbance:
                 raise ValueError(
-                    f"{path} was trained on demos at disturbance {checkpoint_disturbance(meta)}"
-                    f" but the sweep runs at {self.disturbance}: pass --disturbance "
-                    f"{checkpoint_disturbance(meta)}, or train a matching cache with: python -m "
-                    f"vlash.bench.delays_train --disturbance {self.disturbance} --out DIR"
+                    f"{path} was trained on demos at disturbance {trained_at} but the sweep "
+                    f"runs at {self.disturbance}: pass --disturbance {trained_at}, or train a "
+                    "matching cache with: python -m vlash.bench.delays_train --disturbance "
+                    f"{self.disturbance} --out DIR"
                 )
             self._cache[key] = (policy, meta)
         return self._cache[key]
