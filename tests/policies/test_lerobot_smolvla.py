@@ -1,8 +1,5 @@
 """SmolVLA through the adapter: a tiny random SmolVLM (config + tokenizer written offline)."""
 
-import sys
-from pathlib import Path
-
 import pytest
 import torch
 
@@ -11,10 +8,8 @@ from lerobot.configs.types import FeatureType, PolicyFeature  # noqa: E402
 from lerobot.policies.smolvla.configuration_smolvla import SmolVLAConfig  # noqa: E402
 from lerobot.policies.smolvla.modeling_smolvla import SmolVLAPolicy  # noqa: E402
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "policies"))
-from tiny_smolvlm import write_tiny_smolvlm  # noqa: E402
-
 from tests.policies.packed_checks import assert_no_cross_branch_leakage, lerobot_batch  # noqa: E402
+from tests.policies.tiny_smolvlm import write_tiny_smolvlm  # noqa: E402
 from vlash.core import features  # noqa: E402
 from vlash.policies import lerobot_adapters as la  # noqa: E402
 

@@ -3,8 +3,6 @@ LeRobot's preprocessor (tokenizer + normalizer with the dataset's statistics), p
 and a LeRobot-layout export."""
 
 import json
-import sys
-from pathlib import Path
 
 import pytest
 import torch
@@ -15,9 +13,7 @@ from lerobot.policies.factory import make_pre_post_processors  # noqa: E402
 from lerobot.policies.smolvla.configuration_smolvla import SmolVLAConfig  # noqa: E402
 from lerobot.policies.smolvla.modeling_smolvla import SmolVLAPolicy  # noqa: E402
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "policies"))
-from tiny_smolvlm import write_tiny_smolvlm  # noqa: E402
-
+from tests.policies.tiny_smolvlm import write_tiny_smolvlm  # noqa: E402
 from vlash.policies import lerobot_adapters as la  # noqa: E402
 from vlash.training import trainer  # noqa: E402
 from vlash.training.config import DatasetConfig, OptimizerConfig, PolicyConfig, TrainConfig  # noqa: E402
