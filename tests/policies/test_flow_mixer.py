@@ -4,7 +4,7 @@ import torch
 from vlash.core import features
 from vlash.core.action_space import ActionSpace
 from vlash.policies import flow_mixer as fm
-from vlash.policies.base import ChunkPolicy, RTCGuidance
+from vlash.runtime.interfaces import ChunkPolicy, RTCGuidance
 
 TINY = fm.FlowMixerConfig(
     state_dim=2, env_dim=1, action_dim=2, width=16, num_blocks=2, token_hidden=8, channel_hidden=32

@@ -9,6 +9,7 @@ import pytest
 from vlash.core import features
 from vlash.core.action_space import ActionSpace
 from vlash.runtime.adapters import GymRobot, LeRobotRobot
+from vlash.runtime.clock import SimClock
 from vlash.runtime.engine import Engine, EngineConfig
 from vlash.runtime.workers import SimulatedDelayWorker
 from vlash.sim.reacher import TrackingPolicy
@@ -43,7 +44,10 @@ def test_gym_env_through_engine_until_truncated():
     robot = GymRobot(PointEnv(), ActionSpace.delta(2), task="reach")
     policy = TrackingPolicy(action_kind="delta", speed=0.1)
     tl = Engine(
-        robot, SimulatedDelayWorker(policy, 1), EngineConfig(mode="vlash", execution_horizon=4)
+        robot,
+        SimulatedDelayWorker(policy, 1),
+        EngineConfig(mode="vlash", execution_horizon=4),
+        SimClock(),
     ).run(100)
     assert len(tl.ticks) == 15  # stopped when the episode ended
     assert robot.done().all()
@@ -124,7 +128,10 @@ def test_lerobot_robot_through_engine(tmp_path):
             return super().infer(obs, rtc)
 
     tl = Engine(
-        robot, SimulatedDelayWorker(FixedTarget(speed=0.05), 0), EngineConfig(mode="sync")
+        robot,
+        SimulatedDelayWorker(FixedTarget(speed=0.05), 0),
+        EngineConfig(mode="sync"),
+        SimClock(),
     ).run(12)
     assert arm.is_connected and len(arm.sent) == len(tl.ticks) == 12
     assert set(arm.sent[-1]) == {"shoulder.pos", "elbow.pos"}

@@ -23,7 +23,12 @@ from .helpers import BadPolicy, CounterRobot, EchoPolicy, FailingFactory, Sleepy
 
 def sim_engine(policy, robot=None, delay=2, **cfg):
     cfg.setdefault("execution_horizon", 4)
-    return Engine(robot or CounterRobot(), SimulatedDelayWorker(policy, delay), EngineConfig(**cfg))
+    return Engine(
+        robot or CounterRobot(),
+        SimulatedDelayWorker(policy, delay),
+        EngineConfig(**cfg),
+        SimClock(),
+    )
 
 
 @pytest.mark.parametrize("what,match", [("nan", "NaN"), ("shape", "shape")])

@@ -167,6 +167,7 @@ def test_user_roll_forward_function_is_what_the_policy_sees():
         robot,
         SimulatedDelayWorker(policy, 2),
         EngineConfig(mode="vlash", execution_horizon=4),
+        SimClock(),
         estimator=FunctionRollForward(simulator_copy),
     )
     eng.run(12)

@@ -1,5 +1,6 @@
 import numpy as np
 
+from vlash.runtime.clock import SimClock
 from vlash.runtime.engine import Engine, EngineConfig
 from vlash.runtime.plot import plot_timelines
 from vlash.runtime.workers import SimulatedDelayWorker
@@ -13,6 +14,7 @@ def run(mode, *, kind="delta", events=(), trigger="period", ticks=12):
         robot,
         SimulatedDelayWorker(EchoPolicy(kind=kind), 2),
         EngineConfig(mode=mode, execution_horizon=4, trigger=trigger),
+        SimClock(),
     )
     return eng.run(ticks, events=events), robot
 

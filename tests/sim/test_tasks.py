@@ -4,8 +4,7 @@ import numpy as np
 import pytest
 
 from vlash.core import features
-from vlash.policies.base import ChunkPolicy
-from vlash.runtime.robot import Episodic, Eventful, Robot
+from vlash.runtime.interfaces import ChunkPolicy, Episodic, Eventful, Robot
 from vlash.sim.evaluate import run_engine, success_rate
 from vlash.sim.tasks import TASKS, make_expert, make_task
 

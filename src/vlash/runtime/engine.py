@@ -18,6 +18,7 @@ import time
 from collections import deque
 from collections.abc import Iterable
 from dataclasses import dataclass, field
+from typing import Literal, get_args
 
 import numpy as np
 
@@ -25,45 +26,50 @@ from vlash.core import features
 from vlash.core.offsets import select_offset_steps
 from vlash.core.quantize import num_macro_actions, quantize
 from vlash.core.rollforward import ActionRollForward, StateEstimator
-from vlash.runtime.clock import SimClock, WallClock
 from vlash.runtime.errors import (
     ChunkError,
     InferenceError,
     InferenceTimeoutError,
     ObservationError,
 )
+from vlash.runtime.interfaces import (
+    Clock,
+    Episodic,
+    Eventful,
+    InferenceRequest,
+    InferenceResult,
+    Robot,
+    Worker,
+)
 from vlash.runtime.modes import (
-    MODES,
-    TRIGGERS,
     Conditioning,
+    ModeName,
     PlacedChunk,
     Schedule,
     SchedulerView,
+    Trigger,
     make_mode,
 )
-from vlash.runtime.robot import Episodic, Eventful, Robot
-from vlash.runtime.timeline import InferenceRecord, Timeline
-from vlash.runtime.workers import InferenceRequest, InferenceResult, SimulatedDelayWorker, Worker
+from vlash.runtime.timeline import InferenceRecord, StallReason, Timeline
 
 log = logging.getLogger(__name__)
 
-STARVATION = ("hold", "stop")
-BAD_CHUNK = ("raise", "drop")
+OnStarvation = Literal["hold", "stop"]
+OnBadChunk = Literal["raise", "drop"]
 
 
 @dataclass(frozen=True)
 class EngineConfig:
-    mode: str = "vlash"
-    """sync | naive | vlash | rtc"""
+    mode: ModeName = "vlash"
     execution_horizon: int = 4
     """K: actions executed from each chunk (in macro-actions when quantizing)."""
-    trigger: str = "period"
+    trigger: Trigger = "period"
     """period: start an inference every K ticks; back_to_back: as soon as the last one lands."""
     quantization: float = 1.0
     """q >= 1: macro-actions per chunk = ceil(H / q). Not combinable with rtc."""
-    on_starvation: str = "hold"
+    on_starvation: OnStarvation = "hold"
     """hold: send the hold action when no chunk covers a tick; stop: end the run there."""
-    on_bad_chunk: str = "raise"
+    on_bad_chunk: OnBadChunk = "raise"
     """raise: stop with ChunkError; drop: discard the chunk, count it, keep the old one."""
     trained_offsets: tuple[int, ...] | None = None
     """Offsets the policy was fine-tuned with (VLASH): the roll-forward uses the smallest one
@@ -77,10 +83,10 @@ class EngineConfig:
 
     def __post_init__(self) -> None:
         checks = [
-            ("mode", self.mode, MODES),
-            ("trigger", self.trigger, TRIGGERS),
-            ("on_starvation", self.on_starvation, STARVATION),
-            ("on_bad_chunk", self.on_bad_chunk, BAD_CHUNK),
+            ("mode", self.mode, get_args(ModeName)),
+            ("trigger", self.trigger, get_args(Trigger)),
+            ("on_starvation", self.on_starvation, get_args(OnStarvation)),
+            ("on_bad_chunk", self.on_bad_chunk, get_args(OnBadChunk)),
         ]
         for name, value, valid in checks:
             if value not in valid:
@@ -125,13 +131,13 @@ class Engine:
         robot: Robot,
         worker: Worker,
         config: EngineConfig,
-        clock: SimClock | WallClock | None = None,
+        clock: Clock,
         estimator: StateEstimator | None = None,
     ):
         self.robot = robot
         self.worker = worker
         self.config = config
-        self.clock = clock or SimClock()
+        self.clock = clock
         spec = worker.spec
         space = spec.action_space
         if space.action_dim != robot.action_space.action_dim:
@@ -144,9 +150,12 @@ class Engine:
             )
         if config.mode == "rtc" and not spec.supports_rtc:
             raise ValueError("mode 'rtc' needs a policy with supports_rtc=True (guided sampling)")
-        if isinstance(worker, SimulatedDelayWorker) == self.clock.real_time:
+        self.sim_delay = worker.simulated_delay_steps
+        """Δ in ticks when the worker fixes it (simulated clock); None: measured."""
+        if (self.sim_delay is not None) == clock.real_time:
             raise ValueError(
-                "the simulated-delay worker goes with SimClock; thread/process workers with WallClock"
+                "a worker with a fixed simulated delay goes with a simulated clock (SimClock); "
+                "a real-time worker (thread, process, remote) with a real-time clock (WallClock)"
             )
         self.space = space
         self.policy_horizon = spec.horizon
@@ -157,24 +166,22 @@ class Engine:
             execution_horizon=config.execution_horizon,
             trigger=config.trigger,
         )
-        sim_delay = getattr(worker, "delay_steps", None)
         if (
-            sim_delay is not None
+            self.sim_delay is not None
             and config.mode in ("naive", "rtc")
-            and config.execution_horizon + sim_delay > self.horizon
+            and config.execution_horizon + self.sim_delay > self.horizon
         ):
             raise ValueError(
                 f"mode {config.mode} executes chunk indices Δ..Δ+K-1: needs K + Δ <= H, got "
-                f"K={config.execution_horizon}, Δ={sim_delay}, H={self.horizon}"
+                f"K={config.execution_horizon}, Δ={self.sim_delay}, H={self.horizon}"
             )
         self.estimator = estimator or ActionRollForward(space)
 
     # ---------------------------------------------------------------------------------
     def _delay_estimate(self, measured: deque[int]) -> tuple[int, str | None]:
         """(Δ to plan with, a report when Δ exceeds the trained offsets, else None)."""
-        sim_delay = getattr(self.worker, "delay_steps", None)
-        if sim_delay is not None:
-            delay = sim_delay
+        if self.sim_delay is not None:
+            delay = self.sim_delay
         else:
             delay = max(measured) if measured else self.config.initial_delay_steps
         if self.config.mode == "vlash" and self.config.trained_offsets is not None:
@@ -345,6 +352,7 @@ class Engine:
             run.executed_any = True
             tl.record_tick(tick, t_now, chunk.chunk_id, index, "", action, state)
         else:
+            reason: StallReason
             if not run.executed_any:
                 reason = "warmup"
             elif self.mode.stall_is_by_design() and run.in_flight is not None:

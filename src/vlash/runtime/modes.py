@@ -21,13 +21,17 @@ planned for the tick at which it takes over and runs from index 0.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Literal, get_args
 
 import numpy as np
 
-from vlash.policies.base import RTCGuidance
+from vlash.core.rollforward import StateEstimator
+from vlash.runtime.interfaces import Observation, RTCGuidance
 
-MODES = ("sync", "naive", "vlash", "rtc")
-TRIGGERS = ("period", "back_to_back")
+ModeName = Literal["sync", "naive", "vlash", "rtc"]
+Trigger = Literal["period", "back_to_back"]
+MODES: tuple[ModeName, ...] = get_args(ModeName)
+TRIGGERS: tuple[Trigger, ...] = get_args(Trigger)
 
 
 @dataclass
@@ -133,7 +137,7 @@ class Conditioning:
 class Mode:
     name: str = ""
 
-    def __init__(self, *, horizon: int, execution_horizon: int, trigger: str = "period"):
+    def __init__(self, *, horizon: int, execution_horizon: int, trigger: Trigger = "period"):
         if trigger not in TRIGGERS:
             raise ValueError(f"unknown trigger {trigger!r}; valid: {list(TRIGGERS)}")
         if not 1 <= execution_horizon <= horizon:
@@ -156,7 +160,11 @@ class Mode:
 
     # WHICH ----------------------------------------------------------------------------
     def condition(
-        self, v: SchedulerView, state: np.ndarray, estimator, observation
+        self,
+        v: SchedulerView,
+        state: np.ndarray,
+        estimator: StateEstimator,
+        observation: Observation,
     ) -> Conditioning:
         return Conditioning(state=state, handover_tick=None, pending=0)
 
@@ -185,7 +193,9 @@ class SyncMode(Mode):
         nxt = v.schedule.upcoming(v.tick, 1)
         return nxt is None or nxt.shape[1] == 0
 
-    def place(self, request_tick, arrival_tick, handover_tick):
+    def place(
+        self, request_tick: int, arrival_tick: int, handover_tick: int | None
+    ) -> tuple[int, int]:
         return arrival_tick, arrival_tick + self.execution_horizon
 
     def stall_is_by_design(self) -> bool:
@@ -204,16 +214,24 @@ class VLASHMode(Mode):
 
     name = "vlash"
 
-    def condition(self, v, state, estimator, observation) -> Conditioning:
+    def condition(
+        self,
+        v: SchedulerView,
+        state: np.ndarray,
+        estimator: StateEstimator,
+        observation: Observation,
+    ) -> Conditioning:
         pending = v.schedule.upcoming(v.tick, v.delay_estimate)
         n = 0 if pending is None else pending.shape[1]
         future = estimator(state, pending, observation) if n > 0 else state
         return Conditioning(state=future, handover_tick=v.tick + n, pending=n)
 
-    def place(self, request_tick, arrival_tick, handover_tick):
+    def place(
+        self, request_tick: int, arrival_tick: int, handover_tick: int | None
+    ) -> tuple[int, int]:
         # Late arrival: the old chunk stopped at the hand-over and the robot held still, so
         # it is still at the state the chunk was planned from; start at index 0 now.
-        start = max(arrival_tick, handover_tick)
+        start = arrival_tick if handover_tick is None else max(arrival_tick, handover_tick)
         return start, start + self.horizon
 
 
@@ -223,7 +241,13 @@ class RTCMode(Mode):
 
     name = "rtc"
 
-    def condition(self, v, state, estimator, observation) -> Conditioning:
+    def condition(
+        self,
+        v: SchedulerView,
+        state: np.ndarray,
+        estimator: StateEstimator,
+        observation: Observation,
+    ) -> Conditioning:
         upcoming = v.schedule.upcoming(v.tick, self.horizon)
         if upcoming is None:
             return Conditioning(state=state, handover_tick=None, pending=0)
@@ -239,7 +263,7 @@ class RTCMode(Mode):
         return Conditioning(state=state, handover_tick=None, pending=0, rtc=guidance)
 
 
-_MODES: dict[str, type[Mode]] = {
+_MODES: dict[ModeName, type[Mode]] = {
     "sync": SyncMode,
     "naive": NaiveAsyncMode,
     "vlash": VLASHMode,
@@ -247,9 +271,9 @@ _MODES: dict[str, type[Mode]] = {
 }
 
 
-def make_mode(name: str, **kw) -> Mode:
-    try:
-        cls = _MODES[name]
-    except KeyError:
-        raise ValueError(f"unknown mode {name!r}; valid: {list(MODES)}") from None
-    return cls(**kw)
+def make_mode(
+    name: ModeName, *, horizon: int, execution_horizon: int, trigger: Trigger = "period"
+) -> Mode:
+    if name not in _MODES:
+        raise ValueError(f"unknown mode {name!r}; valid: {list(MODES)}")
+    return _MODES[name](horizon=horizon, execution_horizon=execution_horizon, trigger=trigger)

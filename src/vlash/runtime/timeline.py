@@ -8,9 +8,14 @@ and which state it was conditioned on.
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from typing import Any
+from typing import Any, Literal
 
 import numpy as np
+
+StallReason = Literal["", "warmup", "sync_wait", "starved"]
+"""Why no chunk action ran at a tick ("" = an action ran): before the first chunk, the
+sync mode waiting by design, or no chunk covering the tick."""
+InferenceStatus = Literal["in_flight", "ok", "dropped"]
 
 
 @dataclass
@@ -32,8 +37,7 @@ class InferenceRecord:
     """Time inside policy.infer."""
     latency_s: float | None = None
     """Submit -> landed in the control loop (includes transport and tick quantization)."""
-    status: str = "in_flight"
-    """in_flight | ok | dropped"""
+    status: InferenceStatus = "in_flight"
 
     @property
     def delay_ticks(self) -> int | None:
@@ -51,7 +55,7 @@ class Timeline:
     times_s: list[float] = field(default_factory=list)
     chunk_ids: list[int] = field(default_factory=list)
     indices: list[int] = field(default_factory=list)
-    stall_reasons: list[str] = field(default_factory=list)
+    stall_reasons: list[StallReason] = field(default_factory=list)
     actions: list[np.ndarray | None] = field(default_factory=list)
     states: list[np.ndarray] = field(default_factory=list)
     inferences: list[InferenceRecord] = field(default_factory=list)
@@ -60,7 +64,16 @@ class Timeline:
     dropped_chunks: int = 0
     overruns: int = 0
 
-    def record_tick(self, tick, t, chunk_id, index, stall, action, state) -> None:
+    def record_tick(
+        self,
+        tick: int,
+        t: float,
+        chunk_id: int,
+        index: int,
+        stall: StallReason,
+        action: np.ndarray | None,
+        state: np.ndarray,
+    ) -> None:
         self.ticks.append(tick)
         self.times_s.append(t)
         self.chunk_ids.append(chunk_id)

@@ -16,50 +16,21 @@ import threading
 import time
 import traceback
 from collections.abc import Callable
-from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
 
-from vlash.core.action_space import ActionSpace
-from vlash.policies.base import ChunkPolicy, Observation, RTCGuidance
 from vlash.runtime.errors import InferenceTimeoutError, WorkerDiedError
+from vlash.runtime.interfaces import (
+    ChunkPolicy,
+    InferenceRequest,
+    InferenceResult,
+    PolicySpec,
+    Worker,
+)
 
 PolicyFactory = Callable[[], ChunkPolicy]
 """A picklable zero-argument callable that builds the policy (for process workers)."""
-
-
-@dataclass(frozen=True)
-class PolicySpec:
-    horizon: int
-    action_space: ActionSpace
-    supports_rtc: bool
-
-    @classmethod
-    def of(cls, policy: ChunkPolicy) -> PolicySpec:
-        return cls(int(policy.horizon), policy.action_space, bool(policy.supports_rtc))
-
-
-@dataclass(frozen=True)
-class InferenceRequest:
-    request_id: int
-    tick: int
-    observation: Observation
-    rtc: RTCGuidance | None = None
-
-
-@dataclass(frozen=True)
-class InferenceResult:
-    request_id: int
-    chunk: np.ndarray | None
-    error: str | None
-    started_s: float
-    """perf_counter() when the policy call started (same clock in every process on Linux)."""
-    finished_s: float
-
-    @property
-    def compute_s(self) -> float:
-        return self.finished_s - self.started_s
 
 
 def _run_policy(policy: ChunkPolicy, req: InferenceRequest) -> InferenceResult:
@@ -90,6 +61,10 @@ class SimulatedDelayWorker:
         self.spec = PolicySpec.of(policy)
         self._pending: list[tuple[int, InferenceResult]] = []
 
+    @property
+    def simulated_delay_steps(self) -> int:
+        return self.delay_steps
+
     def submit(self, req: InferenceRequest) -> None:
         self._pending.append((req.tick + self.delay_steps, _run_policy(self.policy, req)))
 
@@ -116,6 +91,7 @@ class ThreadWorker:
     policy that holds the GIL (pure-Python work) adds control jitter; torch ops release it."""
 
     kind = "thread"
+    simulated_delay_steps = None
 
     def __init__(self, policy: ChunkPolicy, *, cpus: set[int] | None = None):
         self.spec = PolicySpec.of(policy)
@@ -180,6 +156,7 @@ class ProcessWorker:
     """
 
     kind = "process"
+    simulated_delay_steps = None
 
     def __init__(
         self,
@@ -260,9 +237,6 @@ class ProcessWorker:
         for q in (self._requests, self._results):
             q.cancel_join_thread()
             q.close()
-
-
-Worker = SimulatedDelayWorker | ThreadWorker | ProcessWorker
 
 
 def make_worker(kind: str, policy: Any, *, delay_steps: int = 0, **kw) -> Worker:

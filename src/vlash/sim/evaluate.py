@@ -16,9 +16,10 @@ from __future__ import annotations
 
 import numpy as np
 
-from vlash.policies.base import ChunkPolicy
 from vlash.runtime.clock import SimClock
 from vlash.runtime.engine import Engine, EngineConfig
+from vlash.runtime.interfaces import ChunkPolicy
+from vlash.runtime.modes import ModeName
 from vlash.runtime.timeline import Timeline
 from vlash.runtime.workers import SimulatedDelayWorker
 from vlash.sim.tasks.base import ArmTask
@@ -28,7 +29,7 @@ def run_engine(
     task: ArmTask,
     policy: ChunkPolicy,
     *,
-    mode: str = "sync",
+    mode: ModeName = "sync",
     delay: int = 0,
     execution_horizon: int = 1,
     seed: int | None = None,

@@ -19,7 +19,7 @@ import numpy as np
 from vlash.core import features
 from vlash.core.action_space import ActionSpace
 from vlash.core.rtc import prefix_weights
-from vlash.policies.base import RTCGuidance
+from vlash.runtime.interfaces import RTCGuidance
 
 
 @dataclass(frozen=True)

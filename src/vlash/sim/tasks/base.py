@@ -24,7 +24,7 @@ import numpy as np
 
 from vlash.core import features as _features
 from vlash.core.action_space import ActionSpace
-from vlash.policies.base import Observation, RTCGuidance
+from vlash.runtime.interfaces import Observation, RTCGuidance
 from vlash.sim import arm as _arm
 from vlash.sim import render as _render
 
@@ -70,7 +70,7 @@ def swept_distance(
 
 
 class ArmTask(abc.ABC):
-    """A batched dynamic task (implements vlash.runtime.robot.Robot, Episodic, Eventful)."""
+    """A batched dynamic task (implements vlash.runtime.interfaces.Robot, Episodic, Eventful)."""
 
     name: str = ""
     instruction: str = ""
