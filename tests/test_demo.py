@@ -1,5 +1,5 @@
 """`vlash demo`: the flow-checkpoint demo (sim and wall clock), its bad inputs, and the
-scripted reacher demo kept behind --policy=scripted."""
+scripted reacher demo behind `vlash demo scripted`."""
 
 import json
 
@@ -8,7 +8,8 @@ from PIL import Image
 
 from vlash import cli
 from vlash.bench.delays_train import checkpoint_dir, train_one
-from vlash.demo import DEFAULT_BASELINE_CHECKPOINT, DEFAULT_CHECKPOINT, DemoConfig, run_demo
+from vlash.demo import flow
+from vlash.demo.flow import DEFAULT_BASELINE_CHECKPOINT, DEFAULT_CHECKPOINT, FlowDemoConfig
 from vlash.policies import flow_mixer as fm
 
 
@@ -40,8 +41,8 @@ def test_shipped_checkpoint_is_small_and_loads_with_the_real_loader():
 
 def test_flow_demo_sim_clock_writes_table_plot_and_gif(ckpt, tmp_path, capsys):
     out = tmp_path / "demo"
-    payload = run_demo(
-        DemoConfig(
+    payload = flow.run(
+        FlowDemoConfig(
             checkpoint=str(ckpt),
             clock="sim",
             sim_delay=2,
@@ -62,8 +63,8 @@ def test_flow_demo_sim_clock_writes_table_plot_and_gif(ckpt, tmp_path, capsys):
 
 
 def test_flow_demo_wall_clock_measures_real_latency(ckpt, tmp_path):
-    payload = run_demo(
-        DemoConfig(
+    payload = flow.run(
+        FlowDemoConfig(
             checkpoint=str(ckpt),
             worker="thread",
             modes=["vlash"],
@@ -83,7 +84,7 @@ def test_flow_demo_wall_clock_measures_real_latency(ckpt, tmp_path):
     ("kw", "message"),
     [
         ({"modes": ["turbo"]}, r"valid: \['sync', 'naive', 'vlash', 'rtc'\]"),
-        ({"policy": "oracle"}, r"valid: \['flow', 'scripted'\]"),
+        ({"clock": "sundial"}, r"valid: \['wall', 'sim'\]"),
         ({"task": "pong"}, "valid tasks"),
         ({"task": "catch"}, "trained on task 'goalie', not 'catch'"),
         ({"execution_horizon": 6, "inference_ms": 140}, r"valid K: 1\.\.5"),
@@ -93,14 +94,14 @@ def test_flow_demo_wall_clock_measures_real_latency(ckpt, tmp_path):
 def test_bad_input_is_refused_with_the_valid_choices(ckpt, tmp_path, kw, message):
     kw = {"checkpoint": str(ckpt), "out_dir": str(tmp_path)} | kw
     with pytest.raises((ValueError, FileNotFoundError), match=message):
-        run_demo(DemoConfig(**kw))
+        flow.run(FlowDemoConfig(**kw))
 
 
 def test_scripted_reacher_demo_is_still_reachable_from_the_cli(tmp_path, capsys):
     rc = cli.main(
         [
             "demo",
-            "--policy=scripted",
+            "scripted",
             "--clock=sim",
             "--ticks=40",
             "--events=[20]",

@@ -1,6 +1,7 @@
 """The `vlash` command. Subcommands import their modules lazily so `vlash demo` starts fast.
 
 vlash demo [--key=value ...]          four modes, shipped flow checkpoint, wall clock
+vlash demo scripted [--key=value ...] four modes, scripted policy on a 2-joint reacher
 vlash bench engine [--json FILE]      runtime overhead and control jitter
 vlash bench finetune [--json FILE]    shared-observation training speed-up
 vlash bench delays [--json FILE]      success vs delay on the dynamic tasks
@@ -28,34 +29,30 @@ def _bench(argv: list[str]) -> int:
     if not argv or argv[0] not in BENCHES:
         print(f"usage: vlash bench {{{','.join(BENCHES)}}} [options]", file=sys.stderr)
         return 2
-    try:
-        module = importlib.import_module(BENCHES[argv[0]])
-    except ModuleNotFoundError as e:
-        if e.name == BENCHES[argv[0]]:
-            print(f"vlash bench {argv[0]} is not available in this version", file=sys.stderr)
-            return 2
-        raise
+    module = importlib.import_module(BENCHES[argv[0]])
     return int(module.main(argv[1:]) or 0)
 
 
 def _demo(argv: list[str]) -> int:
     import draccus
 
-    from vlash.demo import DemoConfig, run_demo
+    if argv and argv[0] == "scripted":
+        from vlash.demo import scripted
 
-    run_demo(draccus.parse(DemoConfig, args=argv, prog="vlash demo"))
+        scripted.run(
+            draccus.parse(scripted.ScriptedDemoConfig, args=argv[1:], prog="vlash demo scripted")
+        )
+    else:
+        from vlash.demo import flow
+
+        flow.run(draccus.parse(flow.FlowDemoConfig, args=argv, prog="vlash demo"))
     return 0
 
 
 def _train(argv: list[str]) -> int:
-    try:
-        module = importlib.import_module("vlash.training.cli")
-    except ModuleNotFoundError as e:
-        if e.name == "vlash.training.cli":
-            print("vlash train is not available in this version", file=sys.stderr)
-            return 2
-        raise
-    return int(module.main(argv) or 0)
+    from vlash.training import cli as train_cli
+
+    return int(train_cli.main(argv) or 0)
 
 
 COMMANDS = {"demo": _demo, "bench": _bench, "train": _train}

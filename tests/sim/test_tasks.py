@@ -175,3 +175,18 @@ def test_disturbances_do_not_depend_on_the_policy():
         both = ~a.done() & ~b.done()
         np.testing.assert_array_equal(a.puck[both], b.puck[both])
     assert both.sum() > 100
+
+
+@pytest.mark.parametrize("name", sorted(TASKS))
+def test_snapshot_of_a_running_task_renders_the_same_frame_elsewhere(name):
+    cfg = dataclasses.replace(make_task(name, 1).config, render=True, image_size=32)
+    task = make_task(name, 5, config=cfg, seed=3)
+    expert = make_expert(task)
+    for _ in range(7):
+        task.send_action(expert.infer(task.get_observation())[:, 0])
+    viewer = make_task(name, 2, config=cfg, seed=99, disturbance=0.0)
+    viewer.load_snapshot(task.snapshot(2))
+    np.testing.assert_array_equal(viewer.render(), task.render()[:2])
+    np.testing.assert_array_equal(viewer.get_observation()[features.STATE], task.q[:2])
+    with pytest.raises(ValueError, match="shape"):
+        viewer.load_snapshot(task.snapshot(3))

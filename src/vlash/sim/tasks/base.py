@@ -168,6 +168,33 @@ class ArmTask(abc.ABC):
     def end_effector(self) -> np.ndarray:
         return _arm.end_effector(self.config.arm, self.q)
 
+    # ---- snapshots (render a run after it happened) ------------------------------------
+    def snapshot(self, envs: int | None = None) -> dict[str, np.ndarray]:
+        """A copy of the per-env simulation state (arm, world, episode flags) of the first
+        `envs` envs. Rendering inside a real-time control loop would eat the control
+        period, so a run is recorded as snapshots and drawn afterwards (`load_snapshot`)."""
+        n = self._num_envs
+        keep = n if envs is None else min(int(envs), n)
+        return {
+            k: v[:keep].copy()
+            for k, v in vars(self).items()
+            if isinstance(v, np.ndarray) and v.ndim >= 1 and v.shape[0] == n
+        }
+
+    def load_snapshot(self, snapshot: dict[str, np.ndarray]) -> None:
+        """Set the per-env state from `snapshot` (taken from a task of the same class with
+        this task's number of envs)."""
+        mine = self.snapshot()
+        if set(snapshot) != set(mine):
+            raise ValueError(
+                f"snapshot fields {sorted(snapshot)} do not match {type(self).__name__}'s "
+                f"{sorted(mine)}"
+            )
+        for k, v in snapshot.items():
+            if v.shape != mine[k].shape:
+                raise ValueError(f"snapshot field {k!r} has shape {v.shape}, need {mine[k].shape}")
+            setattr(self, k, v.copy())
+
     def _finish(self, mask: np.ndarray, success: bool | np.ndarray) -> None:
         """End the episodes in `mask` (only those still running) with `success`."""
         mask = mask & ~self._done
