@@ -10,9 +10,12 @@
 from __future__ import annotations
 
 import argparse
+import dataclasses
+import functools
 import statistics
 import time
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 
@@ -47,23 +50,23 @@ class MatmulPolicy:
     def __call__(self) -> MatmulPolicy:
         return self
 
-    def _weights(self):
+    @functools.cached_property
+    def _weights(self) -> tuple[list[Any], Any]:
+        """Built on first use (in the process that runs the policy), then cached."""
         import torch
 
-        if not hasattr(self, "_w"):
-            g = torch.Generator().manual_seed(0)
-            w = [
-                torch.randn(self.width, self.width, generator=g) / self.width**0.5
-                for _ in range(self.layers)
-            ]
-            head = torch.randn(self.width, self.chunk_size * self.dim, generator=g) * 1e-3
-            object.__setattr__(self, "_w", (w, head))
-        return self._w
+        g = torch.Generator().manual_seed(0)
+        w = [
+            torch.randn(self.width, self.width, generator=g) / self.width**0.5
+            for _ in range(self.layers)
+        ]
+        head = torch.randn(self.width, self.chunk_size * self.dim, generator=g) * 1e-3
+        return w, head
 
     def infer(self, observation, rtc=None) -> np.ndarray:
         import torch
 
-        w, head = self._weights()
+        w, head = self._weights
         state = torch.as_tensor(np.asarray(observation[features.STATE]), dtype=torch.float32)
         b = state.shape[0]
         with torch.inference_mode():
@@ -97,22 +100,21 @@ def calibrate(target_ms: float, *, tokens: int = 256, width: int = 512) -> Matmu
 
 def measure_overhead(policy: MatmulPolicy, repeats: int, pending: int = 4) -> dict:
     """Interleave Sync and VLASH inference calls through the engine's own request path."""
+    from vlash.runtime.clock import SimClock
     from vlash.runtime.engine import Engine, EngineConfig
     from vlash.runtime.modes import PlacedChunk, Schedule, SchedulerView
     from vlash.runtime.workers import SimulatedDelayWorker
-
-    class _Robot:
-        num_envs = 1
-        action_space = policy.action_space
+    from vlash.sim.reacher import JointReacher, ReacherConfig
 
     rng = np.random.default_rng(0)
     state = rng.normal(size=(1, policy.dim))
     obs = {features.STATE: state, "observation.images.top": np.zeros((1, 224, 224, 3), np.uint8)}
     engines = {
         m: Engine(
-            _Robot(),
+            JointReacher(1, ReacherConfig(num_joints=policy.dim, action_kind="delta")),
             SimulatedDelayWorker(policy, pending),
             EngineConfig(mode=m, execution_horizon=10),
+            SimClock(),
         )
         for m in ("sync", "vlash")
     }
@@ -133,8 +135,8 @@ def measure_overhead(policy: MatmulPolicy, repeats: int, pending: int = 4) -> di
 
     for e in engines.values():  # warm-up
         call(e)
-    total = {"sync": [], "vlash": []}
-    prep = {"sync": [], "vlash": []}
+    total: dict[str, list[float]] = {"sync": [], "vlash": []}
+    prep: dict[str, list[float]] = {"sync": [], "vlash": []}
     for i in range(repeats):
         order = ("sync", "vlash") if i % 2 == 0 else ("vlash", "sync")
         for m in order:
@@ -177,6 +179,7 @@ def measure_jitter(
 
     from vlash.runtime.clock import WallClock
     from vlash.runtime.engine import Engine, EngineConfig
+    from vlash.runtime.interfaces import Worker
     from vlash.runtime.workers import ProcessWorker, ThreadWorker, pin_current_thread
     from vlash.sim.reacher import JointReacher, ReacherConfig
 
@@ -185,6 +188,7 @@ def measure_jitter(
     pin_current_thread(control)
     try:
         robot = JointReacher(1, ReacherConfig(num_joints=policy.dim, action_kind="delta"))
+        worker: Worker
         if worker_kind == "process":
             worker = ProcessWorker(policy, num_threads=1, cpus=inference)
         else:
@@ -202,7 +206,11 @@ def measure_jitter(
         "setup": ("pinned" if control else "unpinned")
         + (" + SCHED_FIFO" if clock.realtime_used else ""),
         "realtime": clock.realtime_used,
-        "pinned": {"control": sorted(control), "inference": sorted(inference)} if control else None,
+        "pinned": (
+            {"control": sorted(control), "inference": sorted(inference)}
+            if control and inference
+            else None
+        ),
         "ticks": m["ticks"],
         "inferences": m["inferences"],
         "compute_ms_mean": m["compute_ms_mean"],
@@ -291,11 +299,11 @@ def main(argv: list[str] | None = None) -> int:
             ],
         )
     )
-    tuned = {r["worker"]: r for r in runs if r["tuned"]}
+    tuned_runs = {r["worker"]: r for r in runs if r["tuned"]}
     default = {r["worker"]: r for r in runs if not r["tuned"]}
-    p99 = tuned["process"]["jitter_p99_ms"]
+    p99 = tuned_runs["process"]["jitter_p99_ms"]
     print(
-        f"jitter_p99_ms (process, {tuned['process']['setup']}) = {p99:.3f}  "
+        f"jitter_p99_ms (process, {tuned_runs['process']['setup']}) = {p99:.3f}  "
         f"(target <= 2.0: {'met' if p99 <= 2.0 else 'MISSED'}); "
         f"default set-up: {default['process']['jitter_p99_ms']:.3f}"
     )
@@ -303,10 +311,10 @@ def main(argv: list[str] | None = None) -> int:
         "benchmark": "engine",
         "machine": machine(),
         "fps": args.fps,
-        "policy": policy.__dict__ | {"target_ms": args.inference_ms},
+        "policy": dataclasses.asdict(policy) | {"target_ms": args.inference_ms},
         "vlash_overhead_ratio": ratio,
         "overhead": overhead,
-        "jitter_p99_ms": {k: v["jitter_p99_ms"] for k, v in tuned.items()},
+        "jitter_p99_ms": {k: v["jitter_p99_ms"] for k, v in tuned_runs.items()},
         "jitter_p99_ms_default_setup": {k: v["jitter_p99_ms"] for k, v in default.items()},
         "jitter_runs": runs,
         "targets": {"vlash_overhead_ratio": 1.01, "jitter_p99_ms_process": 2.0},

@@ -117,8 +117,9 @@ def _key_valid(
 ) -> Tensor | None:
     if prefix_valid is None and branch_valid is None:
         return None
-    b = (prefix_valid if prefix_valid is not None else branch_valid).shape[0]
-    dev = (prefix_valid if prefix_valid is not None else branch_valid).device
+    ref = prefix_valid if prefix_valid is not None else branch_valid
+    assert ref is not None
+    b, dev = ref.shape[0], ref.device
     if prefix_valid is None:
         prefix_valid = torch.ones(b, layout.prefix_len, dtype=torch.bool, device=dev)
     if branch_valid is None:
@@ -227,4 +228,5 @@ def packed_attention(
     probs = torch.softmax(torch.cat([pre, own], dim=-1), dim=-1, dtype=softmax_dtype).to(q.dtype)
     out_b = probs[..., :p].reshape(b, h, n * s, p) @ v[:, :, :p]
     out_b = out_b + (probs[..., p:] @ vb).reshape(b, h, n * s, dh)
+    assert out_prefix is not None  # p > 0 here
     return torch.cat([out_prefix, out_b], dim=2)

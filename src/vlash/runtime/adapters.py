@@ -70,7 +70,7 @@ class GymRobot:
     def get_observation(self) -> dict[str, Any]:
         if self._obs is None:
             raise RuntimeError("GymRobot.get_observation() before reset()")
-        out = {k: np.asarray(v)[None] for k, v in self._obs_fn(self._obs).items()}
+        out: dict[str, Any] = {k: np.asarray(v)[None] for k, v in self._obs_fn(self._obs).items()}
         if self.task is not None:
             out[features.TASK] = [self.task]
         return out
@@ -114,7 +114,7 @@ class LeRobotRobot:
                 for k in self.state_keys
             )
             action_space = ActionSpace(
-                kinds=("absolute",) * len(self.action_keys),
+                kinds=tuple("absolute" for _ in self.action_keys),
                 state_dim=len(self.state_keys),
                 state_source=src,
             )

@@ -236,7 +236,8 @@ class Engine:
         The worker is closed when this returns or raises."""
         cfg = self.config
         pending_events = sorted(set(int(e) for e in events))
-        if pending_events and not isinstance(self.robot, Eventful):
+        eventful = self.robot if isinstance(self.robot, Eventful) else None
+        if pending_events and eventful is None:
             raise ValueError("events were requested but the robot has no inject_event()")
         run = _Run(
             timeline=Timeline(
@@ -253,8 +254,8 @@ class Engine:
         try:
             for tick in range(max_ticks):
                 t_now = self.clock.wait_tick(tick)
-                if pending_events and tick == pending_events[0]:
-                    self.robot.inject_event()
+                if eventful is not None and pending_events and tick == pending_events[0]:
+                    eventful.inject_event()
                     run.timeline.events.append(pending_events.pop(0))
                 obs = self.robot.get_observation()
                 state = self._validate_state(obs, tick)

@@ -223,7 +223,7 @@ class VLASHMode(Mode):
     ) -> Conditioning:
         pending = v.schedule.upcoming(v.tick, v.delay_estimate)
         n = 0 if pending is None else pending.shape[1]
-        future = estimator(state, pending, observation) if n > 0 else state
+        future = state if pending is None or n == 0 else estimator(state, pending, observation)
         return Conditioning(state=future, handover_tick=v.tick + n, pending=n)
 
     def place(

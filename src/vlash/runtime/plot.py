@@ -29,7 +29,7 @@ def plot_timelines(
     n = len(timelines)
     fig = plt.figure(figsize=(12, 2.6 * n + 0.6))
     outer = fig.add_gridspec(n, 1, hspace=0.35)
-    colors = plt.get_cmap("tab10").colors
+    colors = [plt.get_cmap("tab10")(i) for i in range(10)]
     for row, (name, tl) in enumerate(timelines.items()):
         inner = outer[row].subgridspec(2, 1, height_ratios=[3, 1], hspace=0.05)
         ax = fig.add_subplot(inner[0])
@@ -39,8 +39,9 @@ def plot_timelines(
         ticks = np.asarray(tl.ticks)
         states = tl.state_array()[:, env, dim] if tl.states else np.zeros(len(ticks))
         ax.plot(ticks, states, color="0.3", lw=1.2, label="robot state")
-        acts = [np.nan if a is None else a[env, dim] for a in tl.actions]
-        acts = np.asarray(acts, dtype=float)
+        acts = np.asarray(
+            [np.nan if a is None else a[env, dim] for a in tl.actions], dtype=float
+        )
         cids = np.asarray(tl.chunk_ids)
         for cid in np.unique(cids[cids >= 0]):
             m = cids == cid

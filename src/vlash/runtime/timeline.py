@@ -107,7 +107,8 @@ class Timeline:
         """(mean |a_u - a_prev| at chunk switches, same within chunks), batch-averaged L2,
         between consecutive executed (non-stall) actions."""
         prev_a, prev_c = None, None
-        switch, within = [], []
+        switch: list[float] = []
+        within: list[float] = []
         for c, a in zip(self.chunk_ids, self.actions, strict=True):
             if c < 0 or a is None:
                 continue
@@ -154,7 +155,7 @@ class Timeline:
         done = [r for r in self.inferences if r.end_tick is not None]
         lat = [r.latency_s * 1e3 for r in done if r.latency_s is not None]
         comp = [r.compute_s * 1e3 for r in done if r.compute_s is not None]
-        delays = [r.delay_ticks for r in done]
+        delays = [r.end_tick - r.start_tick for r in done if r.end_tick is not None]
         disc, within = self.boundary_discontinuity()
         react = self.reaction_ticks()
         jitter = self.jitter_ms()

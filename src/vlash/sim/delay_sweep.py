@@ -26,11 +26,12 @@ import time
 from vlash.report import machine, write_json
 from vlash.sim import tasks as _tasks
 from vlash.sim.evaluate import success_rate
+from vlash.sim.tasks.base import ActionKind
 
 
 def sweep(
     name: str,
-    kind: str,
+    kind: ActionKind,
     num_envs: int,
     seed: int,
     delays=(1, 2, 3, 4),
@@ -62,19 +63,21 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--disturbance", type=float, default=1.0)
     parser.add_argument("--tasks", nargs="*", default=sorted(_tasks.TASKS))
-    parser.add_argument("--kinds", nargs="*", default=["delta", "absolute"])
+    parser.add_argument(
+        "--kinds", nargs="*", default=["delta", "absolute"], choices=["delta", "absolute"]
+    )
     parser.add_argument("--json", default=None)
     args = parser.parse_args(argv)
     for name in args.tasks:
         _tasks.task_classes(name)
-    header = None
+    header: list[str] = []
     rows = []
     for kind in args.kinds:
         for name in args.tasks:
             start = time.perf_counter()
             row = sweep(name, kind, args.num_envs, args.seed, disturbance=args.disturbance)
             rows.append({"task": name, "kind": kind, **row})
-            if header is None:
+            if not header:
                 header = list(row)
                 print(f"{'task':14s} {'kind':8s} " + " ".join(f"{h:>7s}" for h in header))
             cells = " ".join(f"{row[h]:7.3f}" for h in header)

@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import time
 from dataclasses import dataclass
+from typing import Literal
 
 import numpy as np
 
@@ -25,7 +26,7 @@ from vlash.runtime.interfaces import RTCGuidance
 @dataclass(frozen=True)
 class ReacherConfig:
     num_joints: int = 2
-    action_kind: str = "absolute"
+    action_kind: Literal["delta", "absolute"] = "absolute"
     """absolute: command joint positions; delta: command joint displacements."""
     max_joint_speed: float = 0.06
     """Joint velocity limit, rad per tick."""
@@ -97,7 +98,7 @@ class TrackingPolicy:
     for process workers (`policy()` returns itself)."""
 
     num_joints: int = 2
-    action_kind: str = "absolute"
+    action_kind: Literal["delta", "absolute"] = "absolute"
     chunk_size: int = 8
     speed: float = 0.05
     compute_s: float = 0.0

@@ -63,7 +63,7 @@ class Balance(_base.ArmTask):
         cfg, n, rng = self.config, self.num_envs, self.rng
         self.theta = rng.uniform(-cfg.initial_angle, cfg.initial_angle, n)
         self.omega = rng.uniform(-0.2, 0.2, n)
-        self.vp = np.zeros((n, 2))
+        self.vp: np.ndarray = np.zeros((n, 2))
 
     def _world_state(self) -> np.ndarray:
         pivot = self.end_effector()

@@ -54,7 +54,7 @@ class ReachJump(_base.ArmTask):
         n = self.num_envs
         self.target = self._sample_points(n)
         self.tvel = self.rng.normal(0, self.config.drift_speed, (n, 2)) * min(self.disturbance, 1.0)
-        self.held = np.zeros(n, dtype=int)
+        self.held: np.ndarray = np.zeros(n, dtype=int)
         self.collected = np.zeros(n, dtype=int)
 
     def _world_state(self) -> np.ndarray:
