@@ -68,3 +68,75 @@ def test_euler_with_exact_velocity_recovers_data():
     seen = []
     flow.euler_sample(lambda x, t: (seen.append(t.clone()), torch.zeros_like(x))[1], eps, 4)
     assert [s.tolist() for s in seen] == [[0.0, 0.0], [0.25, 0.25], [0.5, 0.5], [0.75, 0.75]]
+
+
+def _reference_euler(velocity_fn, noise, num_steps):
+    """The Euler loop as written before the flow core was shared (the formula, inline)."""
+    x, dt = noise, 1.0 / num_steps
+    for i in range(num_steps):
+        x = x + dt * velocity_fn(x, torch.full(noise.shape[:-2], i * dt, dtype=noise.dtype))
+    return x
+
+
+def test_flow_matching_loss_equals_the_hand_computation():
+    g = torch.Generator().manual_seed(0)
+    actions = torch.randn(3, 2, 4, 2, generator=g)
+    w = torch.randn(2, 2, generator=g)
+    pad = torch.zeros(3, 2, 4, dtype=torch.bool)
+    pad[0, 1, 2:] = True
+    valid = torch.tensor([[True, True], [True, False], [True, True]])
+    dims = torch.tensor([True, False])
+
+    def velocity(x, t):
+        return torch.tanh(x @ w) * (1 + t[..., None, None])
+
+    out = flow.flow_matching_loss(
+        velocity,
+        actions,
+        generator=torch.Generator().manual_seed(7),
+        action_is_pad=pad,
+        branch_valid=valid,
+        dim_mask=dims,
+    )
+    # by hand: noise first, then time (pi0's Beta(1.5, 1) noise level), from one generator
+    g = torch.Generator().manual_seed(7)
+    eps = torch.randn(actions.shape, generator=g)
+    t = 1.0 - (torch.rand(3, 2, generator=g) ** (1 / 1.5) * (1 - 1e-3) + 1e-3)
+    tt = t[..., None, None]
+    x_t = (1 - tt) * eps + tt * actions
+    err = (velocity(x_t, t) - (actions - eps)) ** 2
+    m = (~pad)[..., None].float() * dims.float()
+    per_branch = (err * m).sum((-1, -2)) / m.sum((-1, -2))
+    assert torch.equal(out.per_branch, per_branch)
+    assert out.valid.tolist() == valid.tolist()
+    torch.testing.assert_close(out.loss, per_branch[valid].mean())
+    # given noise and time are used as they are, and draw nothing
+    g = torch.Generator().manual_seed(1)
+    again = flow.flow_matching_loss(velocity, actions, noise=eps, time=t, generator=g)
+    assert torch.equal(again.loss, flow.flow_loss(velocity(x_t, t), actions, eps).loss)
+    assert torch.equal(g.get_state(), torch.Generator().manual_seed(1).get_state())
+
+
+def test_euler_sample_is_bit_identical_to_the_reference_loop():
+    g = torch.Generator().manual_seed(3)
+    w = torch.randn(3, 3, generator=g)
+    noise = torch.randn(4, 6, 3, generator=g)
+
+    def velocity(x, t):
+        return torch.sin(x @ w) + t[:, None, None] * x
+
+    for steps in (1, 5, 10):
+        assert torch.equal(
+            flow.euler_sample(velocity, noise, steps), _reference_euler(velocity, noise, steps)
+        )
+    with pytest.raises(ValueError):
+        flow.euler_sample(velocity, noise, 0)
+
+
+def test_time_embedding_is_pi0s_sinusoid():
+    t = torch.tensor([[0.0, 0.5], [0.25, 1.0]])
+    e = flow.time_embedding(t, 8)
+    period = 4e-3 * (4.0 / 4e-3) ** torch.linspace(0, 1, 4)
+    ang = t[..., None] * (2 * torch.pi / period)
+    assert e.shape == (2, 2, 8)
+    torch.testing.assert_close(e, torch.cat([ang.sin(), ang.cos()], -1))

@@ -100,3 +100,26 @@ def test_bid_keeps_the_nearest_candidate_under_the_weights():
     torch.testing.assert_close(out[1], cands[1, 1])
     calls = iter(cands)
     torch.testing.assert_close(rtc.bid_sample(lambda: next(calls), prev, w, num_samples=2), out)
+
+
+def test_guided_sample_is_bit_identical_to_the_reference_loop():
+    """`guided_sample` runs `flow.euler_sample` with the guided velocity: the same numbers as
+    RTC's own Euler loop, written out here from the formula."""
+    v = _mlp_velocity(seed=5)
+    g = torch.Generator().manual_seed(6)
+    noise = torch.randn(3, 8, 2, generator=g, dtype=torch.float64)
+    y = torch.randn(3, 8, 2, generator=g, dtype=torch.float64)
+    w = torch.as_tensor(rtc.prefix_weights(8, 3, 2))
+    for steps, beta in ((1, 5.0), (5, 5.0), (4, 2.0)):
+        x, dt = noise, 1.0 / steps
+        for i in range(steps):
+            t = torch.full((3,), i * dt, dtype=torch.float64)
+            xr = x.detach().requires_grad_(True)
+            vel = v(xr, t)
+            x1 = xr + (1 - t)[:, None, None] * vel
+            (vjp,) = torch.autograd.grad(x1, xr, grad_outputs=((y - x1) * w[:, None]).detach())
+            wt = torch.clamp((t**2 + (1 - t) ** 2) / torch.where(t > 0, t * (1 - t), 1.0), max=beta)
+            wt = torch.where(t > 0, wt, torch.full_like(t, beta))
+            x = (x + dt * (vel.detach() + wt[:, None, None] * vjp)).detach()
+        out = rtc.guided_sample(v, noise, y, w, num_steps=steps, beta=beta)
+        assert torch.equal(out, x) and not out.requires_grad

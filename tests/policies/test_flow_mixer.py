@@ -1,4 +1,5 @@
 import numpy as np
+import pytest
 import torch
 
 from vlash.core import features
@@ -65,7 +66,53 @@ def test_rtc_guidance_inpaints_the_frozen_prefix():
     bid = fm.FlowMixerPolicy(
         fm.FlowMixerConfig(**{**TINY.__dict__, "rtc_method": "bid"}),
         policy.action_space,
-        fm.Stats(np.zeros(3), np.ones(3), np.zeros(2), np.ones(2)),
+        fm.identity_normalizer(TINY),
     )
     bid.model.load_state_dict(policy.model.state_dict())
     assert bid.infer(_obs(8), guide).shape == (8, 8, 2)
+
+
+def test_shipped_checkpoint_normalizes_with_its_buffers():
+    """The stats travel as obs_mean/obs_std/action_mean/action_std buffers; the policy's
+    normalizer is (x - mean) / std with them, and its loss is the flow core's."""
+    from pathlib import Path
+
+    import vlash
+
+    path = Path(vlash.__file__).parent / "assets" / "goalie-delta-offsets"
+    policy, _ = fm.load_checkpoint(path)
+    sd = policy.state_dict()
+    assert not torch.equal(
+        sd["obs_std"], torch.ones(6)
+    )  # the loaded statistics, not the placeholder
+    norm = policy.normalizer
+    assert norm.eps == 0.0
+    obs = torch.randn(5, 6)
+    assert torch.equal(norm.normalize(fm.OBS, obs), (obs - sd["obs_mean"]) / sd["obs_std"])
+    a = torch.randn(5, 8, 2) * 0.1
+    assert torch.equal(
+        norm.unnormalize(features.ACTION, a), a * sd["action_std"] + sd["action_mean"]
+    )
+    # loss by hand: normalize, noise then time from the policy's generator, flow_loss
+    policy.generator.manual_seed(3)
+    loss = policy.loss(obs, a)
+    g = torch.Generator().manual_seed(3)
+    an = (a - sd["action_mean"]) / sd["action_std"]
+    eps = torch.randn(an.shape, generator=g)
+    t = 1.0 - (torch.rand(5, generator=g) ** (1 / 1.5) * (1 - 1e-3) + 1e-3)
+    on = (obs - sd["obs_mean"]) / sd["obs_std"]
+    with torch.no_grad():
+        v = policy.model((1 - t)[:, None, None] * eps + t[:, None, None] * an, t, on)
+    torch.testing.assert_close(loss.detach(), ((v - (an - eps)) ** 2).mean())
+
+
+def test_make_policy_floors_the_std_at_1e3():
+    eps = _episodes(3)
+    for e in eps:
+        e.env_state[:] = 0.25  # a constant feature: std 0 -> floored
+    policy = fm.make_policy(eps, ActionSpace.delta(2), TINY)
+    obs = np.concatenate([np.concatenate([e.state, e.env_state], 1) for e in eps])
+    expected = torch.as_tensor(np.maximum(obs.std(0), 1e-3), dtype=torch.float32)
+    assert torch.equal(policy.obs_std, expected) and policy.obs_std[-1].item() == pytest.approx(
+        1e-3
+    )

@@ -35,6 +35,15 @@ def _batch(b=2, n=4, cfg=CFG, seed=0):
     return batch
 
 
+def _normalizer(state_mean, state_std, action_mean, action_std):
+    return sv.Normalizer.from_stats(
+        {
+            features.STATE: {"mean": state_mean, "std": state_std},
+            features.ACTION: {"mean": action_mean, "std": action_std},
+        }
+    )
+
+
 def _model(attention="packed", seed=0):
     torch.manual_seed(seed)
     from dataclasses import replace
@@ -179,12 +188,7 @@ def test_trains_on_offset_dataset_and_loss_decreases():
 
 def test_policy_implements_chunk_protocol():
     model = sv.SmallVLA(CFG)
-    norm = sv.Normalizer(
-        np.zeros(3, np.float32),
-        np.ones(3, np.float32),
-        np.full(2, 5.0, np.float32),
-        np.full(2, 0.01, np.float32),
-    )
+    norm = _normalizer([0.0] * 3, [1.0] * 3, [5.0] * 2, [0.01] * 2)
     policy = sv.SmallVLAPolicy(
         model, norm, ActionSpace.absolute(2, state_dim=3), num_steps=2, seed=0
     )
@@ -204,26 +208,22 @@ def test_policy_implements_chunk_protocol():
 
 def test_save_and_load_pretrained_roundtrip(tmp_path):
     model = sv.SmallVLA(CFG)
-    norm = sv.Normalizer(
-        np.arange(3, dtype=np.float32),
-        np.ones(3, np.float32),
-        np.zeros(2, np.float32),
-        np.full(2, 2.0, np.float32),
-    )
+    norm = _normalizer([0.0, 1.0, 2.0], [1.0] * 3, [0.0] * 2, [2.0] * 2)
     sv.save_pretrained(tmp_path, model, norm)
     m2, n2 = sv.load_pretrained(tmp_path)
     assert m2.config == CFG
     for (k, a), (_, b) in zip(model.state_dict().items(), m2.state_dict().items(), strict=True):
         assert torch.equal(a, b), k
-    assert np.array_equal(n2.state_mean, norm.state_mean) and np.array_equal(
-        n2.action_std, norm.action_std
-    )
+    assert np.array_equal(
+        n2.features[features.STATE].mean, norm.features[features.STATE].mean
+    ) and np.array_equal(n2.features[features.ACTION].std, norm.features[features.ACTION].std)
+    assert n2.eps == norm.eps == 1e-6
 
 
 def test_rtc_guidance_pulls_the_frozen_prefix_toward_the_previous_chunk():
     torch.manual_seed(0)
     model = sv.SmallVLA(CFG)
-    norm = sv.Normalizer.identity(3, 2)
+    norm = sv.Normalizer.identity({features.STATE: 3, features.ACTION: 2})
     policy = sv.SmallVLAPolicy(
         model, norm, ActionSpace.absolute(2, state_dim=3), num_steps=5, seed=0
     )

@@ -1,5 +1,8 @@
 """Flow matching, written once for every policy: noising, the loss, and Euler sampling.
 
+Every vlash policy trains through `flow_matching_loss` and samples through `euler_sample`
+(RTC's guided sampling is `euler_sample` with a guided velocity, `vlash.core.rtc`).
+
 Convention (as in the RTC Kinetix code): t runs from 0 (pure noise) to 1 (data),
 x_t = (1 - t) * eps + t * a, and the model predicts the velocity a - eps; sampling
 integrates dx/dt = v(x_t, t) from t = 0 to t = 1. (LeRobot's pi0 uses the mirrored time
@@ -11,11 +14,26 @@ the time has the leading dims only.
 
 from __future__ import annotations
 
+import math
 from collections.abc import Callable
 from dataclasses import dataclass
 
 import torch
 from torch import Tensor
+
+VelocityFn = Callable[[Tensor, Tensor], Tensor]
+"""v(x_t [..., H, A], t [...]) -> velocity [..., H, A]. Policies close over their
+observation; RTC's guided sampling needs it differentiable in x_t."""
+
+
+def time_embedding(
+    t: Tensor, dim: int, min_period: float = 4e-3, max_period: float = 4.0
+) -> Tensor:
+    """Sinusoidal embedding of flow times t [...] -> [..., dim] (pi0's periods)."""
+    frac = torch.linspace(0.0, 1.0, dim // 2, dtype=torch.float32, device=t.device)
+    period = min_period * (max_period / min_period) ** frac
+    ang = t[..., None].float() * (2 * math.pi / period)
+    return torch.cat([torch.sin(ang), torch.cos(ang)], dim=-1)
 
 
 def sample_time(
@@ -99,8 +117,36 @@ def flow_loss(
     return FlowLoss(loss=loss, per_branch=per_branch, valid=valid)
 
 
-VelocityFn = Callable[[Tensor, Tensor], Tensor]
-"""v(x_t [..., H, A], t [...]) -> velocity [..., H, A]."""
+def flow_matching_loss(
+    velocity_fn: VelocityFn,
+    actions: Tensor,
+    *,
+    noise: Tensor | None = None,
+    time: Tensor | None = None,
+    generator: torch.Generator | None = None,
+    action_is_pad: Tensor | None = None,
+    branch_valid: Tensor | None = None,
+    dim_mask: Tensor | None = None,
+) -> FlowLoss:
+    """The training step every flow policy shares: draw noise eps ~ N(0, I) and flow times
+    (`sample_time`, one per branch: actions [..., H, A] -> t [...]), in that order from
+    `generator` (so seeded runs repeat), form x_t, ask `velocity_fn(x_t, t)` for the velocity,
+    and return the masked `flow_loss`. `noise` / `time` given are used instead of drawing."""
+    if noise is None:
+        noise = torch.randn(
+            actions.shape, generator=generator, dtype=actions.dtype, device=actions.device
+        )
+    if time is None:
+        time = sample_time(actions.shape[:-2], generator=generator, device=actions.device)
+    v = velocity_fn(interpolate(actions, noise, time), time)
+    return flow_loss(
+        v,
+        actions,
+        noise,
+        action_is_pad=action_is_pad,
+        branch_valid=branch_valid,
+        dim_mask=dim_mask,
+    )
 
 
 def euler_sample(velocity_fn: VelocityFn, noise: Tensor, num_steps: int) -> Tensor:

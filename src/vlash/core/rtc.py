@@ -30,8 +30,8 @@ import numpy as np
 import torch
 from torch import Tensor
 
-VelocityFn = Callable[[Tensor, Tensor], Tensor]
-"""v(x_t [B, H, A], t [B]) -> velocity [B, H, A]; must be differentiable in x_t."""
+from vlash.core import flow as _flow
+from vlash.core.flow import VelocityFn
 
 
 def prefix_weights(
@@ -71,7 +71,8 @@ def guided_velocity(
     """v + w(t) * VJP(x1_hat wrt x_t, e) with e = (target - x1_hat) * weights.
 
     x_t, target: [B, H, A]; t: [B]; weights: [H] or [B, H]. The VJP is taken through
-    `velocity_fn` with autograd (gradients are enabled here even under torch.no_grad)."""
+    `velocity_fn` with autograd (gradients are enabled here even under torch.no_grad); the
+    result is detached."""
     with torch.enable_grad():
         x = x_t.detach().requires_grad_(True)
         v = velocity_fn(x, t)
@@ -91,15 +92,14 @@ def guided_sample(
     num_steps: int = 5,
     beta: float = 5.0,
 ) -> Tensor:
-    """RTC: Euler integration from noise (t=0) to a chunk (t=1) with guided velocities."""
-    if num_steps < 1:
-        raise ValueError("num_steps must be >= 1")
-    x = noise
-    dt = 1.0 / num_steps
-    for i in range(num_steps):
-        t = torch.full(noise.shape[:1], i * dt, dtype=noise.dtype, device=noise.device)
-        x = (x + dt * guided_velocity(velocity_fn, x, t, target, weights, beta)).detach()
-    return x
+    """RTC: `flow.euler_sample` from noise (t=0) to a chunk (t=1) with guided velocities
+    (`velocity_fn` must be differentiable in x_t). noise, target: [B, H, A]; weights [H] or
+    [B, H]. The result carries no graph."""
+
+    def guided(x: Tensor, t: Tensor) -> Tensor:
+        return guided_velocity(velocity_fn, x, t, target, weights, beta)
+
+    return _flow.euler_sample(guided, noise.detach(), num_steps)
 
 
 def bid_select(candidates: Tensor, previous: Tensor, weights: Tensor) -> Tensor:

@@ -33,9 +33,9 @@ from vlash.core import features as _features
 from vlash.core import flow as _flow
 from vlash.core import rtc as _rtc
 from vlash.core.action_space import ActionSpace
+from vlash.core.normalize import FeatureStats, Normalizer
 from vlash.data import offsets as _offsets
 from vlash.policies.base import Observation, RTCGuidance
-from vlash.policies.small_vla import time_embedding
 
 
 @dataclass(frozen=True)
@@ -104,7 +104,7 @@ class FlowMixer(nn.Module):
         self.action_out = nn.Linear(d, cfg.action_dim)
 
     def forward(self, x_t: Tensor, t: Tensor, obs: Tensor) -> Tensor:
-        c = self.obs_mlp(obs) + self.time_mlp(time_embedding(t, self.cfg.width).to(obs.dtype))
+        c = self.obs_mlp(obs) + self.time_mlp(_flow.time_embedding(t, self.cfg.width).to(obs.dtype))
         c = nn.functional.silu(c)
         x = self.action_in(x_t) + self.position
         for block in self.blocks:
@@ -126,40 +126,76 @@ def torch_threads(n: int | None) -> Iterator[None]:
         torch.set_num_threads(before)
 
 
-@dataclass(frozen=True)
-class Stats:
-    """Per-dimension mean/std of the observation vector and of the actions."""
+OBS = "observation"
+"""Normalizer key of the policy's input vector: observation.state (+ environment_state)."""
+STD_FLOOR = 1e-3
+"""The flow mixer divides by max(std, 1e-3), with no epsilon."""
 
-    obs_mean: np.ndarray
-    obs_std: np.ndarray
-    action_mean: np.ndarray
-    action_std: np.ndarray
 
-    @classmethod
-    def of(cls, obs: np.ndarray, actions: np.ndarray) -> Stats:
-        def std(x):
-            return np.maximum(x.std(0), 1e-3)
+def fit_normalizer(obs: np.ndarray, actions: np.ndarray) -> Normalizer:
+    """The flow mixer's normalizer for obs vectors [N, O] and actions [N, A]."""
+    return Normalizer.fit({OBS: obs, _features.ACTION: actions}, eps=0.0, std_floor=STD_FLOOR)
 
-        return cls(obs.mean(0), std(obs), actions.mean(0), std(actions))
+
+def identity_normalizer(cfg: FlowMixerConfig) -> Normalizer:
+    """Zero mean, unit std (a placeholder until a checkpoint's statistics are loaded)."""
+    return Normalizer.identity(
+        {OBS: cfg.state_dim + cfg.env_dim, _features.ACTION: cfg.action_dim}, eps=0.0
+    )
+
+
+_BUFFERS = {
+    "obs_mean": (OBS, "mean"),
+    "obs_std": (OBS, "std"),
+    "action_mean": (_features.ACTION, "mean"),
+    "action_std": (_features.ACTION, "std"),
+}
+"""State-dict buffer -> (normalizer key, statistic): checkpoints carry the statistics here."""
 
 
 class FlowMixerPolicy(nn.Module):
-    """ChunkPolicy around `FlowMixer` (numpy in, numpy out, normalization inside)."""
+    """ChunkPolicy around `FlowMixer` (numpy in, numpy out, normalization inside).
+
+    normalizer: keys `OBS` and ``action`` with eps 0 (`fit_normalizer`). Its statistics are
+    held as float32 buffers (obs_mean, obs_std, action_mean, action_std) so that they travel
+    in the state dict; `normalizer` reads them back."""
 
     def __init__(
-        self, cfg: FlowMixerConfig, action_space: ActionSpace, stats: Stats, seed: int = 0
+        self,
+        cfg: FlowMixerConfig,
+        action_space: ActionSpace,
+        normalizer: Normalizer,
+        seed: int = 0,
     ):
         super().__init__()
         if action_space.action_dim != cfg.action_dim:
             raise ValueError(
                 f"action space has {action_space.action_dim} dims, config {cfg.action_dim}"
             )
+        if normalizer.eps != 0.0:
+            raise ValueError(f"the flow mixer normalizes with eps 0, got {normalizer.eps}")
         self.cfg = cfg
         self.model = FlowMixer(cfg)
         self._action_space = action_space
-        for name in ("obs_mean", "obs_std", "action_mean", "action_std"):
-            self.register_buffer(name, torch.as_tensor(getattr(stats, name), dtype=torch.float32))
+        for name, (key, stat) in _BUFFERS.items():
+            value = getattr(normalizer.features[key], stat)
+            self.register_buffer(name, torch.as_tensor(value, dtype=torch.float32))
         self.generator = torch.Generator().manual_seed(seed)
+
+    @property
+    def normalizer(self) -> Normalizer:
+        """The normalizer over the current buffers (a loaded state dict replaces them)."""
+
+        def arr(name: str) -> np.ndarray:
+            return getattr(self, name).detach().cpu().numpy()
+
+        return Normalizer(
+            {
+                OBS: FeatureStats(arr("obs_mean"), arr("obs_std")),
+                _features.ACTION: FeatureStats(arr("action_mean"), arr("action_std")),
+            },
+            eps=0.0,
+        )
 
     # ---- ChunkPolicy -------------------------------------------------------------------
     @property
@@ -185,7 +221,8 @@ class FlowMixerPolicy(nn.Module):
             return self._infer(observation, rtc)
 
     def _infer(self, observation: Observation, rtc: RTCGuidance | None) -> np.ndarray:
-        obs = (self.obs_vector(observation) - self.obs_mean) / self.obs_std
+        norm = self.normalizer
+        obs = norm.normalize(OBS, self.obs_vector(observation))
         b, cfg = obs.shape[0], self.cfg
 
         def velocity(x: Tensor, t: Tensor) -> Tensor:
@@ -202,7 +239,7 @@ class FlowMixerPolicy(nn.Module):
                 dtype=torch.float32,
             )
             prev = torch.as_tensor(np.asarray(rtc.prev_actions), dtype=torch.float32)
-            target = (prev - self.action_mean) / self.action_std
+            target = norm.normalize(_features.ACTION, prev)
             if cfg.rtc_method == "guided":
                 x = _rtc.guided_sample(velocity, noise(), target, w, cfg.num_steps, cfg.beta)
             else:
@@ -212,17 +249,20 @@ class FlowMixerPolicy(nn.Module):
                     w,
                     cfg.bid_samples,
                 )
-        return (x * self.action_std + self.action_mean).double().numpy()
+        return norm.unnormalize(_features.ACTION, x).double().numpy()
 
     # ---- training ----------------------------------------------------------------------
     def loss(self, obs: Tensor, actions: Tensor, is_pad: Tensor | None = None) -> Tensor:
         """Flow-matching loss on raw (unnormalized) obs [B, O] and chunks [B, H, A]."""
-        obs = (obs - self.obs_mean) / self.obs_std
-        a = (actions - self.action_mean) / self.action_std
-        eps = torch.randn(a.shape, generator=self.generator)
-        t = _flow.sample_time(a.shape[:1], generator=self.generator)
-        v = self.model(_flow.interpolate(a, eps, t), t, obs)
-        return _flow.flow_loss(v, a, eps, action_is_pad=is_pad).loss
+        norm = self.normalizer
+        obs = norm.normalize(OBS, obs)
+
+        def velocity(x: Tensor, t: Tensor) -> Tensor:
+            return self.model(x, t, obs)
+
+        a = norm.normalize(_features.ACTION, actions)
+        out = _flow.flow_matching_loss(velocity, a, generator=self.generator, action_is_pad=is_pad)
+        return out.loss
 
 
 @dataclass(frozen=True)
@@ -248,7 +288,7 @@ def make_policy(
     obs = np.concatenate([np.concatenate([e.state, e.env_state], 1) for e in episodes])
     acts = np.concatenate([e.action for e in episodes])
     torch.manual_seed(seed)
-    return FlowMixerPolicy(cfg, action_space, Stats.of(obs, acts), seed=seed)
+    return FlowMixerPolicy(cfg, action_space, fit_normalizer(obs, acts), seed=seed)
 
 
 def fit(
@@ -361,9 +401,7 @@ def load_checkpoint(
     if cfg.rtc_method not in ("guided", "bid"):
         raise ValueError(f"unknown rtc_method {cfg.rtc_method!r}; valid: ['guided', 'bid']")
     space = ActionSpace.uniform(meta["action_kind"], cfg.action_dim)
-    zeros_o = np.zeros(cfg.state_dim + cfg.env_dim)
-    zeros_a = np.zeros(cfg.action_dim)
-    policy = FlowMixerPolicy(cfg, space, Stats(zeros_o, zeros_o + 1, zeros_a, zeros_a + 1))
+    policy = FlowMixerPolicy(cfg, space, identity_normalizer(cfg))
     policy.load_state_dict(load_file(str(path / WEIGHTS_FILE)))
     policy.eval()
     return policy, meta

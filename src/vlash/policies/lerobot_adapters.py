@@ -20,6 +20,7 @@ import torch
 from torch import Tensor, nn
 
 from vlash.core import features as _features
+from vlash.core import images as _images
 from vlash.data import offsets as _offsets
 from vlash.policies import packed_flow as _packed_flow
 
@@ -438,10 +439,10 @@ class LeRobotChunkPolicy:
             if key == _features.TASK:
                 batch[key] = [value] if isinstance(value, str) else list(value)
                 continue
-            x = torch.as_tensor(np.asarray(value))
-            if key.startswith(_features.IMAGES_PREFIX) and x.dtype == torch.uint8:
-                x = x.permute(0, 3, 1, 2).float() / 255.0 if x.shape[-1] == 3 else x.float() / 255.0
-            batch[key] = x.float()
+            if key.startswith(_features.IMAGES_PREFIX):
+                batch[key] = _images.to_float_images(value)
+            else:
+                batch[key] = torch.as_tensor(np.asarray(value)).float()
         if _features.TASK in batch and len(batch[_features.TASK]) == 1:
             batch[_features.TASK] = batch[_features.TASK] * int(batch[_features.STATE].shape[0])
         with torch.no_grad():

@@ -80,22 +80,23 @@ def packed_flow_loss(
 ) -> _flow.FlowLoss:
     """Flow loss of N offset branches sharing one observation; each branch has its own noise
     and time, and the loss is the mean over valid branches. `velocity_fn` is a backbone (packed
-    by `packed_velocity`) or a function with its own packing (SmolVLA's two-stream layout)."""
-    if noise is None:
-        noise = torch.randn(
-            actions.shape, generator=generator, dtype=actions.dtype, device=actions.device
-        )
-    if time is None:
-        time = _flow.sample_time(actions.shape[:2], generator=generator, device=actions.device)
-    x_t = _flow.interpolate(actions, noise, time)
-    if callable(velocity_fn):
-        v = velocity_fn(observation, state, x_t, time)
-    else:
-        v = packed_velocity(velocity_fn, observation, state, x_t, time)
-    return _flow.flow_loss(
-        v.float(),
+    by `packed_velocity`) or a function with its own packing (SmolVLA's two-stream layout).
+    Noise, time and the masked loss are `flow.flow_matching_loss`'s; velocities are taken in
+    float32 for the loss."""
+
+    def velocity(x_t: Tensor, t: Tensor) -> Tensor:
+        if callable(velocity_fn):
+            v = velocity_fn(observation, state, x_t, t)
+        else:
+            v = packed_velocity(velocity_fn, observation, state, x_t, t)
+        return v.float()
+
+    return _flow.flow_matching_loss(
+        velocity,
         actions,
-        noise,
+        noise=noise,
+        time=time,
+        generator=generator,
         action_is_pad=action_is_pad,
         branch_valid=branch_valid,
         dim_mask=dim_mask,

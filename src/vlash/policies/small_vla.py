@@ -12,7 +12,6 @@ prefix once, caches its keys/values, and integrates the flow with Euler steps.
 from __future__ import annotations
 
 import json
-import math
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import asdict, dataclass
 from pathlib import Path
@@ -26,8 +25,10 @@ from torch import Tensor, nn
 
 from vlash.core import features as _features
 from vlash.core import flow as _flow
+from vlash.core import images as _images
 from vlash.core import packing as _packing
 from vlash.core.action_space import ActionSpace
+from vlash.core.normalize import Normalizer
 from vlash.policies.base import Observation, RTCGuidance
 
 
@@ -78,16 +79,6 @@ class ByteTokenizer:
             b = list(text.encode("utf-8"))[: self.max_len]
             ids[i, : len(b)] = torch.tensor(b, dtype=torch.long) + 1
         return ids, ids > 0
-
-
-def time_embedding(
-    t: Tensor, dim: int, min_period: float = 4e-3, max_period: float = 4.0
-) -> Tensor:
-    """Sinusoidal embedding of flow times t [...] -> [..., dim] (pi0's periods)."""
-    frac = torch.linspace(0.0, 1.0, dim // 2, dtype=torch.float32, device=t.device)
-    period = min_period * (max_period / min_period) ** frac
-    ang = t[..., None].float() * (2 * math.pi / period)
-    return torch.cat([torch.sin(ang), torch.cos(ang)], dim=-1)
 
 
 AttnFn = Callable[[int, Tensor, Tensor, Tensor], Tensor]
@@ -162,7 +153,7 @@ class SmallVLA(nn.Module):
         """state [B, N, S], noisy actions [B, N, H, A], time [B, N] -> [B, N, 1 + H, D]."""
         s = self.state_in(state)[:, :, None]
         a = self.action_in(x_t)
-        te = time_embedding(t, self.config.width)[:, :, None].expand_as(a)
+        te = _flow.time_embedding(t, self.config.width)[:, :, None].expand_as(a)
         a = self.action_time(torch.cat([a, te], dim=-1))
         return torch.cat([s, a], dim=2)
 
@@ -200,20 +191,17 @@ class SmallVLA(nn.Module):
         """Flow-matching loss on a prepared batch (see `prepare_batch`): images, text ids,
         state [B, N, S], actions [B, N, H, A], padding [B, N, H], branch_valid [B, N].
         Each branch gets its own noise and time; the loss is the mean over valid branches."""
-        actions = batch[_features.ACTION]
-        if noise is None:
-            noise = torch.randn(
-                actions.shape, generator=generator, dtype=actions.dtype, device=actions.device
-            )
-        if time is None:
-            time = _flow.sample_time(actions.shape[:2], generator=generator, device=actions.device)
         prefix, pv = self.embed_prefix(batch["images"], batch["text_ids"], batch["text_valid"])
-        x_t = _flow.interpolate(actions, noise, time)
-        v = self.velocity(prefix, pv, self.embed_branches(batch[_features.STATE], x_t, time))
-        return _flow.flow_loss(
-            v,
-            actions,
-            noise,
+
+        def velocity_fn(x_t: Tensor, t: Tensor) -> Tensor:
+            return self.velocity(prefix, pv, self.embed_branches(batch[_features.STATE], x_t, t))
+
+        return _flow.flow_matching_loss(
+            velocity_fn,
+            batch[_features.ACTION],
+            noise=noise,
+            time=time,
+            generator=generator,
             action_is_pad=batch.get("action_is_pad"),
             branch_valid=batch.get("branch_valid"),
         )
@@ -284,75 +272,11 @@ class SmallVLA(nn.Module):
 # ---- raw data <-> model tensors -------------------------------------------------------------
 
 
-@dataclass(frozen=True)
-class Normalizer:
-    """Mean/std normalization of state and actions (statistics from the training dataset)."""
-
-    state_mean: np.ndarray
-    state_std: np.ndarray
-    action_mean: np.ndarray
-    action_std: np.ndarray
-    eps: float = 1e-6
-
-    @classmethod
-    def from_stats(cls, stats: Mapping[str, Mapping[str, Any]]) -> Normalizer:
-        s, a = stats[_features.STATE], stats[_features.ACTION]
-        return cls(
-            *(np.asarray(x, dtype=np.float32) for x in (s["mean"], s["std"], a["mean"], a["std"]))
-        )
-
-    @classmethod
-    def identity(cls, state_dim: int, action_dim: int) -> Normalizer:
-        z, o = np.zeros, np.ones
-        return cls(
-            z(state_dim, np.float32),
-            o(state_dim, np.float32),
-            z(action_dim, np.float32),
-            o(action_dim, np.float32),
-        )
-
-    def to_stats(self) -> dict[str, dict[str, list[float]]]:
-        return {
-            _features.STATE: {"mean": self.state_mean.tolist(), "std": self.state_std.tolist()},
-            _features.ACTION: {"mean": self.action_mean.tolist(), "std": self.action_std.tolist()},
-        }
-
-    def _t(self, x: np.ndarray, like: Tensor) -> Tensor:
-        return torch.as_tensor(x, dtype=like.dtype, device=like.device)
-
-    def state(self, x: Tensor) -> Tensor:
-        return (x - self._t(self.state_mean, x)) / (self._t(self.state_std, x) + self.eps)
-
-    def action(self, x: Tensor) -> Tensor:
-        return (x - self._t(self.action_mean, x)) / (self._t(self.action_std, x) + self.eps)
-
-    def unaction(self, x: Tensor) -> Tensor:
-        return x * (self._t(self.action_std, x) + self.eps) + self._t(self.action_mean, x)
-
-
-def image_keys(batch: Mapping[str, Any]) -> list[str]:
-    return sorted(
-        k for k in batch if k.startswith(_features.IMAGES_PREFIX) and not k.endswith("_is_pad")
-    )
-
-
 def images_to_tensor(
     batch: Mapping[str, Any], size: int, device: torch.device | str = "cpu"
 ) -> Tensor:
     """Camera images (uint8 [B, H, W, 3] or float [B, 3, H, W] in [0, 1]) -> [B, cams, 3, size, size]."""
-    out = []
-    for key in image_keys(batch):
-        im = torch.as_tensor(
-            np.asarray(batch[key]) if not isinstance(batch[key], Tensor) else batch[key]
-        )
-        if im.dtype == torch.uint8:
-            im = im.float() / 255.0
-            if im.shape[-1] == 3:
-                im = im.permute(0, 3, 1, 2)
-        im = im.float().to(device)
-        if im.shape[-2:] != (size, size):
-            im = F.interpolate(im, size=(size, size), mode="bilinear", align_corners=False)
-        out.append(im)
+    out = [_images.to_float_images(batch[k], size, device) for k in _images.image_keys(batch)]
     if not out:
         raise ValueError(f"no '{_features.IMAGES_PREFIX}*' keys in the batch: {sorted(batch)}")
     return torch.stack(out, dim=1)
@@ -378,8 +302,8 @@ def prepare_batch(
         "images": images_to_tensor(batch, config.image_size, device),
         "text_ids": ids.to(device),
         "text_valid": valid.to(device),
-        _features.STATE: normalizer.state(state),
-        _features.ACTION: normalizer.action(action),
+        _features.STATE: normalizer.normalize(_features.STATE, state),
+        _features.ACTION: normalizer.normalize(_features.ACTION, action),
     }
     shapes = {"action_is_pad": action.shape[:3], "branch_valid": action.shape[:2]}
     for key, shape in shapes.items():
@@ -437,7 +361,12 @@ class SmallVLAPolicy:
         noise = torch.randn(
             state.shape[0], c.horizon, c.action_dim, generator=self._gen, device=self.device
         )
-        inputs = (images, ids.to(self.device), valid.to(self.device), self.normalizer.state(state))
+        inputs = (
+            images,
+            ids.to(self.device),
+            valid.to(self.device),
+            self.normalizer.normalize(_features.STATE, state),
+        )
         if rtc is None:
             with torch.inference_mode():
                 a = self.model.sample(*inputs, noise, self.num_steps)
@@ -448,11 +377,12 @@ class SmallVLAPolicy:
             prev = torch.as_tensor(
                 np.asarray(rtc.prev_actions), dtype=torch.float32, device=self.device
             )
-            target = self.normalizer.action(prev)
+            target = self.normalizer.normalize(_features.ACTION, prev)
             weights = torch.as_tensor(w, dtype=torch.float32, device=self.device)
             velocity = self.model.velocity_fn(*inputs)
             a = _rtc.guided_sample(velocity, noise, target, weights, self.num_steps or c.num_steps)
-        return self.normalizer.unaction(a).cpu().numpy().astype(np.float64)
+        a = self.normalizer.unnormalize(_features.ACTION, a)
+        return a.cpu().numpy().astype(np.float64)
 
 
 # ---- checkpoints ----------------------------------------------------------------------------
