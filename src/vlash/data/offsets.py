@@ -11,7 +11,8 @@ action chunk are taken d steps later on the same episode::
 Single-offset mode draws d ~ U{0..Delta_max} per sample (d = 0 is plain fine-tuning);
 shared-observation mode returns all Delta_max+1 branches for one o_t, to be packed by
 `vlash.core.packing`. State and action reads are one fancy index over column tensors held
-in memory; images come from the frame source at t only.
+in memory; images come from the frame source at t only. `OffsetDataset.batch` reads a whole
+batch at once (one fancy index per column for in-memory sources), the trainer's fast path.
 """
 
 from __future__ import annotations
@@ -40,8 +41,6 @@ class OffsetConfig:
     horizon: int = 50
     shared_observation: bool = False
     state_from: Literal["state", "action"] = "state"
-    state_key: str = _features.STATE
-    action_key: str = _features.ACTION
 
     def __post_init__(self) -> None:
         if self.max_offset < 0 or self.horizon < 1:
@@ -107,19 +106,27 @@ class FrameSource(Protocol):
     @property
     def episode_bounds(self) -> tuple[np.ndarray, np.ndarray]: ...  # starts, ends (exclusive)
 
+    @property
+    def low_dim(self) -> Mapping[str, torch.Tensor]: ...  # other vector columns, name -> [F, D]
+
     def observation(self, row: int) -> dict[str, Any]: ...  # images + task at one frame
+
+    def observations(self, rows: np.ndarray) -> dict[str, Any]: ...  # collated, rows [M]
 
     def stats(self) -> dict[str, dict[str, np.ndarray]]: ...
 
 
 @dataclass(frozen=True)
 class Trajectory:
-    """One in-memory episode. images: name -> [T, C, H, W] (or any per-frame array)."""
+    """One in-memory episode. images: name -> [T, C, H, W] (or any per-frame array).
+    observation: other per-frame observation vectors, name -> [T, D] (e.g.
+    ``observation.environment_state``); like images they are read at t, not t + d."""
 
     state: np.ndarray
     action: np.ndarray
     task: str = ""
     images: Mapping[str, np.ndarray] = field(default_factory=dict)
+    observation: Mapping[str, np.ndarray] = field(default_factory=dict)
 
 
 def _bounds_from_lengths(lengths: Sequence[int]) -> tuple[np.ndarray, np.ndarray]:
@@ -139,6 +146,7 @@ class _ColumnSource:
     _state: torch.Tensor
     _action: torch.Tensor
     _bounds: tuple[np.ndarray, np.ndarray]
+    _low_dim: dict[str, torch.Tensor]
 
     @property
     def state(self) -> torch.Tensor:
@@ -152,16 +160,20 @@ class _ColumnSource:
     def episode_bounds(self) -> tuple[np.ndarray, np.ndarray]:
         return self._bounds
 
+    @property
+    def low_dim(self) -> Mapping[str, torch.Tensor]:
+        return self._low_dim
+
 
 class TrajectorySource(_ColumnSource):
     """Frame source over in-memory trajectories (tests, benchmarks, simulated data)."""
 
-    def __init__(self, trajectories: Sequence[Trajectory], state_key: str = _features.STATE):
+    def __init__(self, trajectories: Sequence[Trajectory]):
         if not trajectories:
             raise ValueError("no trajectories")
         for i, tr in enumerate(trajectories):
             if tr.state is None:
-                raise ValueError(f"trajectory {i} has no '{state_key}'")
+                raise ValueError(f"trajectory {i} has no '{_features.STATE}'")
             if len(tr.state) != len(tr.action):
                 raise ValueError(
                     f"trajectory {i}: {len(tr.state)} states vs {len(tr.action)} actions"
@@ -178,6 +190,13 @@ class TrajectorySource(_ColumnSource):
             n: torch.as_tensor(np.concatenate([np.asarray(t.images[n]) for t in trajectories]))
             for n in names
         }
+        self._low_dim = {
+            n: torch.as_tensor(
+                np.concatenate([np.asarray(t.observation[n]) for t in trajectories]),
+                dtype=torch.float32,
+            )
+            for n in sorted(trajectories[0].observation)
+        }
         self._tasks = [t.task for t in trajectories]
         self._episode_of_row = np.repeat(
             np.arange(len(trajectories)), np.diff(np.r_[0, self._bounds[1]])
@@ -185,7 +204,16 @@ class TrajectorySource(_ColumnSource):
 
     def observation(self, row: int) -> dict[str, Any]:
         obs: dict[str, Any] = {n: im[row] for n, im in self._images.items()}
+        obs.update({n: col[row] for n, col in self._low_dim.items()})
         obs[_features.TASK] = self._tasks[int(self._episode_of_row[row])]
+        return obs
+
+    def observations(self, rows: np.ndarray) -> dict[str, Any]:
+        """`observation` of each row, collated: one fancy index per column."""
+        index = torch.as_tensor(np.asarray(rows, dtype=np.int64))
+        obs: dict[str, Any] = {n: im[index] for n, im in self._images.items()}
+        obs.update({n: col[index] for n, col in self._low_dim.items()})
+        obs[_features.TASK] = [self._tasks[int(e)] for e in self._episode_of_row[rows]]
         return obs
 
     def stats(self) -> dict[str, dict[str, np.ndarray]]:
@@ -196,8 +224,9 @@ class TrajectorySource(_ColumnSource):
 
 
 class LeRobotSource(_ColumnSource):
-    """Frame source over a LeRobotDataset v3.0. State and action columns are read once into
-    tensors; images and the task come from LeRobot's own `__getitem__` at frame t."""
+    """Frame source over a LeRobotDataset v3.0. State and action columns (and the environment
+    state, when the dataset has one) are read once into tensors; images and the task come
+    from LeRobot's own `__getitem__` at frame t."""
 
     def __init__(
         self, dataset: Any, state_key: str = _features.STATE, action_key: str = _features.ACTION
@@ -212,9 +241,13 @@ class LeRobotSource(_ColumnSource):
         self.dataset = dataset
         self._state_key, self._action_key = state_key, action_key
         hf = dataset.hf_dataset.with_format("torch")
-        cols = hf.select_columns([state_key, action_key, "episode_index"])[:]  # one bulk read
+        extra = [
+            k for k in (_features.ENV_STATE,) if k in feats and k not in (state_key, action_key)
+        ]
+        cols = hf.select_columns([state_key, action_key, *extra, "episode_index"])[:]  # one read
         self._state = cols[state_key].to(torch.float32).reshape(len(hf), -1)
         self._action = cols[action_key].to(torch.float32).reshape(len(hf), -1)
+        self._low_dim = {k: cols[k].to(torch.float32).reshape(len(hf), -1) for k in extra}
         ep = cols["episode_index"].numpy().reshape(-1)
         change = np.flatnonzero(np.diff(ep)) + 1
         starts = np.r_[0, change].astype(np.int64)
@@ -233,6 +266,10 @@ class LeRobotSource(_ColumnSource):
         skip = {self._state_key, self._action_key}
         return {k: v for k, v in item.items() if k not in skip and not k.endswith("_is_pad")}
 
+    def observations(self, rows: np.ndarray) -> dict[str, Any]:
+        """LeRobot decodes frames one by one: per-row reads, collated."""
+        return torch.utils.data.default_collate([self.observation(int(r)) for r in rows])
+
     def stats(self) -> dict[str, dict[str, np.ndarray]]:
         stats = getattr(self.dataset.meta, "stats", None) or {}
         out = {}
@@ -247,9 +284,9 @@ class LeRobotSource(_ColumnSource):
 
 
 class OffsetDataset(torch.utils.data.Dataset):
-    """Map-style dataset of offset samples (one per frame). Offsets are drawn from an RNG
-    seeded by (seed, epoch, index), so a resumed run sees the same samples; call
-    `set_epoch` each epoch for fresh offsets."""
+    """Map-style dataset of offset samples (one per frame). Each epoch's offsets are drawn at
+    once from an RNG seeded by (seed, epoch), one per frame, so a resumed run sees the same
+    samples; call `set_epoch` each epoch for fresh offsets."""
 
     def __init__(self, source: FrameSource, config: OffsetConfig, seed: int = 0):
         self.source, self.config, self.seed = source, config, seed
@@ -267,6 +304,7 @@ class OffsetDataset(torch.utils.data.Dataset):
                 f"{source.state.shape[1]} != action dim {source.action.shape[1]}"
             )
         self._episode_end = np.repeat(ends, ends - starts)
+        self._offsets: tuple[int, np.ndarray] | None = None
 
     def __len__(self) -> int:
         return len(self._episode_end)
@@ -274,9 +312,20 @@ class OffsetDataset(torch.utils.data.Dataset):
     def set_epoch(self, epoch: int) -> None:
         self.epoch = epoch
 
+    def epoch_offsets(self) -> np.ndarray:
+        """The offset d of every frame in the current epoch, [len(self)]."""
+        if self._offsets is None or self._offsets[0] != self.epoch:
+            rng = np.random.default_rng((self.seed, self.epoch))
+            self._offsets = (self.epoch, rng.integers(0, self.config.max_offset + 1, len(self)))
+        return self._offsets[1]
+
     def draw_offset(self, index: int) -> int:
-        rng = np.random.default_rng((self.seed, self.epoch, index))
-        return int(rng.integers(0, self.config.max_offset + 1))
+        return int(self.epoch_offsets()[index])
+
+    def _deltas(self, index: np.ndarray) -> np.ndarray:
+        if self.config.shared_observation:
+            return np.tile(np.arange(self.config.num_branches), (len(index), 1))
+        return self.epoch_offsets()[index]
 
     def read(self, t: np.ndarray, delta: np.ndarray) -> dict[str, torch.Tensor]:
         """State, chunk, padding and validity for frames t [M] and offsets [M] or [M, N]."""
@@ -297,12 +346,17 @@ class OffsetDataset(torch.utils.data.Dataset):
         }
 
     def __getitem__(self, index: int) -> dict[str, Any]:
-        if self.config.shared_observation:
-            delta = np.arange(self.config.num_branches)[None]
-        else:
-            delta = np.array([self.draw_offset(index)])
-        out = {k: v[0] for k, v in self.read(np.array([index]), delta).items()}
+        rows = np.array([index])
+        out = {k: v[0] for k, v in self.read(rows, self._deltas(rows)).items()}
         out.update(self.source.observation(index))
+        return out
+
+    def batch(self, index: np.ndarray) -> dict[str, Any]:
+        """The samples at `index` [M], collated: equal to `default_collate` of `self[i]` for
+        each i, but read with one fancy index per column (for in-memory sources)."""
+        index = np.asarray(index, dtype=np.int64)
+        out: dict[str, Any] = dict(self.read(index, self._deltas(index)))
+        out.update(self.source.observations(index))
         return out
 
     def stats(self) -> dict[str, dict[str, np.ndarray]]:

@@ -6,6 +6,8 @@ positions), ``observation.environment_state`` (world vector), ``action`` (the ex
 first action of each chunk, delta or absolute as the task is configured), optionally
 ``observation.images.top``, and the task instruction. `vlash train` and LeRobot's tools read
 it like any recorded dataset; a ``vlash_sim.json`` beside it records how it was generated.
+`expert_trajectories` gives the same episodes in memory (the trainer's ``sim_expert``
+dataset kind).
 
     python -m vlash.sim.demos --task goalie --episodes 200 --root /tmp/goalie_demos
 """
@@ -22,6 +24,7 @@ from typing import Any
 import numpy as np
 
 from vlash.core import features as _features
+from vlash.data.offsets import Trajectory
 from vlash.sim import tasks as _tasks
 from vlash.sim.tasks.base import IMAGE_KEY, ActionKind
 
@@ -61,7 +64,7 @@ def dataset_features(task: _tasks.ArmTask, images: bool = False) -> dict[str, di
     return feats
 
 
-def rollout_batch(task: _tasks.ArmTask, expert, seed: int) -> list[dict[str, np.ndarray]]:
+def rollout_batch(task: _tasks.ArmTask, expert, seed: int) -> list[dict[str, Any]]:
     """One batched closed-loop expert rollout -> per-env episodes (frames until done)."""
     task.reset(seed)
     keys = [_features.STATE, _features.ENV_STATE] + ([IMAGE_KEY] if task.config.render else [])
@@ -83,6 +86,39 @@ def rollout_batch(task: _tasks.ArmTask, expert, seed: int) -> list[dict[str, np.
         | {k: v[b, : lengths[b]] for k, v in stacked.items()}
         for b in range(task.num_envs)
     ]
+
+
+def expert_trajectories(
+    task_name: str,
+    num_episodes: int,
+    action_kind: ActionKind = "delta",
+    seed: int = 0,
+    disturbance: float = 1.0,
+) -> list[Trajectory]:
+    """`num_episodes` successful zero-delay expert episodes (batched rollouts, in memory) as
+    offset-dataset trajectories: state and action per frame, the environment state as an
+    observation column (read at t, never offset)."""
+    task = _tasks.make_task(
+        task_name, min(num_episodes, 1024), action_kind=action_kind, disturbance=disturbance
+    )
+    expert = _tasks.make_expert(task)
+    out: list[Trajectory] = []
+    batch = 0
+    while len(out) < num_episodes:
+        for ep in rollout_batch(task, expert, seed=seed + 7919 * batch):
+            if ep["success"] and len(out) < num_episodes:
+                out.append(
+                    Trajectory(
+                        state=ep[_features.STATE],
+                        action=ep[_features.ACTION],
+                        task=task.instruction,
+                        observation={_features.ENV_STATE: ep[_features.ENV_STATE]},
+                    )
+                )
+        batch += 1
+        if batch > 20:
+            raise RuntimeError(f"{task_name}: the expert succeeds too rarely to collect demos")
+    return out
 
 
 def write_demos(repo_id: str, root: str | Path, cfg: DemoConfig = DemoConfig()):
