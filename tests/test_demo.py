@@ -10,7 +10,7 @@ from vlash import cli
 from vlash.bench.delays_train import checkpoint_dir, train_one
 from vlash.demo import flow
 from vlash.demo.flow import DEFAULT_BASELINE_CHECKPOINT, DEFAULT_CHECKPOINT, FlowDemoConfig
-from vlash.policies import flow_mixer as fm
+from vlash.policies import pretrained
 
 
 @pytest.fixture(scope="module")
@@ -33,10 +33,10 @@ def ckpt(tmp_path_factory):
 def test_shipped_checkpoint_is_small_and_loads_with_the_real_loader():
     files = list(DEFAULT_CHECKPOINT.iterdir()) + list(DEFAULT_BASELINE_CHECKPOINT.iterdir())
     assert sum(f.stat().st_size for f in files) < 2_000_000
-    policy, meta = fm.load_checkpoint(DEFAULT_CHECKPOINT, task="goalie", action_kind="delta")
-    assert meta["max_offset"] == 4 and policy.horizon == 8 and policy.supports_rtc
-    _, base = fm.load_checkpoint(DEFAULT_BASELINE_CHECKPOINT, task="goalie", action_kind="delta")
-    assert base["max_offset"] == 0
+    policy, meta = pretrained.load(DEFAULT_CHECKPOINT, task="goalie", action_kind="delta")
+    assert meta.max_offset == 4 and policy.horizon == 8 and policy.supports_rtc
+    _, base = pretrained.load(DEFAULT_BASELINE_CHECKPOINT, task="goalie", action_kind="delta")
+    assert base.max_offset == 0
 
 
 def test_flow_demo_sim_clock_writes_table_plot_and_gif(ckpt, tmp_path, capsys):
@@ -88,7 +88,7 @@ def test_flow_demo_wall_clock_measures_real_latency(ckpt, tmp_path):
         ({"task": "pong"}, "valid tasks"),
         ({"task": "catch"}, "trained on task 'goalie', not 'catch'"),
         ({"execution_horizon": 6, "inference_ms": 140}, r"valid K: 1\.\.5"),
-        ({"checkpoint": "/nonexistent"}, "not a flow-mixer checkpoint"),
+        ({"checkpoint": "/nonexistent"}, "not a vlash checkpoint"),
     ],
 )
 def test_bad_input_is_refused_with_the_valid_choices(ckpt, tmp_path, kw, message):

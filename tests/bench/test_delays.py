@@ -5,7 +5,7 @@ import pytest
 
 from vlash.bench import delays, delays_train
 from vlash.bench.delays_train import checkpoint_dir, train_one
-from vlash.policies import flow_mixer as fm
+from vlash.policies import pretrained
 
 
 @pytest.fixture(scope="module")
@@ -77,23 +77,24 @@ def test_cli_rejects_unknown_task_and_method(capsys, ckpts):
 def test_checkpoint_of_the_wrong_task_or_action_kind_is_refused(ckpts):
     path = checkpoint_dir(ckpts, "goalie", "plain")
     with pytest.raises(ValueError, match="trained on task 'goalie', not 'catch'"):
-        fm.load_checkpoint(path, task="catch")
+        pretrained.load(path, task="catch")
     with pytest.raises(ValueError, match="'delta' actions"):
-        fm.load_checkpoint(path, task="goalie", action_kind="absolute")
+        pretrained.load(path, task="goalie", action_kind="absolute")
     with pytest.raises(ValueError, match="valid"):
-        fm.load_checkpoint(path, width=8)
-    policy, meta = fm.load_checkpoint(path, task="goalie", action_kind="delta", rtc_method="bid")
-    assert meta["max_offset"] == 0 and policy.cfg.rtc_method == "bid"
-    assert checkpoint_dir(ckpts, "goalie", "offsets").joinpath("config.json").is_file()
-    assert json.loads(
-        checkpoint_dir(ckpts, "goalie", "offsets").joinpath("config.json").read_text()
-    )["trained_offsets"] == [0, 1, 2, 3, 4]
+        pretrained.load(path, width=8)
+    policy, meta = pretrained.load(path, task="goalie", action_kind="delta", rtc_method="bid")
+    assert meta.max_offset == 0 and policy.cfg.rtc_method == "bid"
+    offsets_dir = checkpoint_dir(ckpts, "goalie", "offsets")
+    assert (offsets_dir / "checkpoints/last/pretrained_model/vlash.json").is_file()
+    assert json.loads((offsets_dir / "checkpoints/last/pretrained_model/vlash.json").read_text())[
+        "trained_offsets"
+    ] == [0, 1, 2, 3, 4]
 
 
 def test_checkpoint_round_trip_gives_the_same_chunks(ckpts, tmp_path):
-    policy, meta = fm.load_checkpoint(checkpoint_dir(ckpts, "goalie", "offsets"))
-    fm.save_checkpoint(policy, tmp_path / "copy", {k: meta[k] for k in ("task", "max_offset")})
-    again, _ = fm.load_checkpoint(tmp_path / "copy", task="goalie")
+    policy, meta = pretrained.load(checkpoint_dir(ckpts, "goalie", "offsets"))
+    pretrained.save(policy, tmp_path / "copy", meta)
+    again, _ = pretrained.load(tmp_path / "copy", task="goalie")
     obs = {
         "observation.state": np.zeros((3, 2)),
         "observation.environment_state": np.ones((3, policy.cfg.env_dim)),
@@ -131,8 +132,8 @@ def test_sweep_end_to_end_writes_csv_json_png(ckpts, tmp_path):
 def test_checkpoints_from_another_disturbance_are_refused(capsys, ckpts):
     """The demos' disturbance is part of what a checkpoint learned: the sweep will not run
     it at another level, and the training cache will not silently reuse it."""
-    meta = json.loads(checkpoint_dir(ckpts, "goalie", "plain").joinpath("config.json").read_text())
-    assert meta["disturbance"] == delays_train.DISTURBANCE
+    meta = pretrained.read_meta(checkpoint_dir(ckpts, "goalie", "plain"))
+    assert meta.sim_task.disturbance == delays_train.DISTURBANCE
     with pytest.raises(SystemExit):
         delays.main(["--tasks", "goalie", "--checkpoints", str(ckpts), "--disturbance", "1"])
     err = capsys.readouterr().err
@@ -142,5 +143,7 @@ def test_checkpoints_from_another_disturbance_are_refused(capsys, ckpts):
     with pytest.raises(SystemExit):
         delays_train.main(["--tasks", "goalie", "--out", str(ckpts), "--disturbance", "1"])
     assert "was trained at disturbance 0.25, not 1.0" in capsys.readouterr().err
-    # checkpoints written before the level was recorded were trained at the task default
-    assert delays_train.checkpoint_disturbance({}) == 1.0
+    # a vlash.json without the level: the demos were recorded at the task default
+    data = meta.to_dict()
+    data["sim_task"].pop("disturbance")
+    assert delays_train.checkpoint_disturbance(pretrained.PolicyMeta.from_dict(data)) == 1.0

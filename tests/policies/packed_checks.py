@@ -6,6 +6,7 @@ import torch
 from vlash.core import features
 from vlash.policies import lerobot_adapters as la
 from vlash.policies import packed_flow
+from vlash.training import lerobot as tl
 
 
 def lerobot_batch(
@@ -25,7 +26,7 @@ def lerobot_batch(
     }
 
 
-def assert_no_cross_branch_leakage(module: la.LeRobotTrainable, batch: dict) -> None:
+def assert_no_cross_branch_leakage(module: tl.LeRobotTrainable, batch: dict) -> None:
     """Each branch's loss has a gradient w.r.t. its own state and noise and exactly none
     w.r.t. any other branch's."""
     x = module.inputs(batch)

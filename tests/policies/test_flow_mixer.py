@@ -43,10 +43,34 @@ def test_protocol_and_shapes():
     assert chunk.shape == (4, 8, 2) and chunk.dtype == np.float64 and np.isfinite(chunk).all()
 
 
-def test_training_learns_the_demonstrated_chunks():
+def test_training_learns_the_demonstrated_chunks(tmp_path):
+    """Through the one trainer (`vlash.training`), on in-memory episodes with offsets."""
+    from vlash.data import offsets
+    from vlash.training import trainer
+    from vlash.training.config import DatasetConfig, OptimizerConfig, PolicyConfig, TrainConfig
+
     eps = _episodes()
-    policy = fm.make_policy(eps, ActionSpace.delta(2), TINY)
-    losses = fm.fit(policy, eps, steps=100, batch_size=32, lr=1e-2, max_offset=2)
+    trajectories = [
+        offsets.Trajectory(e.state, e.action, observation={features.ENV_STATE: e.env_state})
+        for e in eps
+    ]
+    dataset = offsets.OffsetDataset(
+        offsets.TrajectorySource(trajectories), offsets.OffsetConfig(max_offset=2, horizon=8)
+    )
+    cfg = TrainConfig(
+        dataset=DatasetConfig(max_offset=2, shared_observation=False, action_kind="delta"),
+        policy=PolicyConfig(
+            type="flow_mixer", horizon=8, width=16, num_blocks=2, token_hidden=8, channel_hidden=32
+        ),
+        optimizer=OptimizerConfig(
+            lr=1e-2, betas=(0.9, 0.999), weight_decay=1e-4, grad_clip_norm=1.0,
+            warmup_steps=5, decay_steps=100, decay_lr=0.0,
+        ),
+        output_dir=str(tmp_path), steps=100, batch_size=32, save_every=100, cpu=True,
+        num_threads=1, progress=False,
+    )  # fmt: skip
+    res = trainer.train(cfg, dataset)
+    losses, policy = res.losses, res.module.policy.eval()
     assert np.mean(losses[-20:]) < 0.5 * np.mean(losses[:20])
     chunk = policy.infer(_obs(64))
     expected = np.clip(0.3 * 0.5, -0.1, 0.1)  # first action from state 0 toward goal 0.5
@@ -80,7 +104,9 @@ def test_shipped_checkpoint_normalizes_with_its_buffers():
     import vlash
 
     path = Path(vlash.__file__).parent / "assets" / "goalie-delta-offsets"
-    policy, _ = fm.load_checkpoint(path)
+    from vlash.policies import pretrained
+
+    policy, _ = pretrained.load(path)
     sd = policy.state_dict()
     assert not torch.equal(
         sd["obs_std"], torch.ones(6)

@@ -10,7 +10,7 @@ from lerobot.policies.pi0.configuration_pi0 import PI0Config  # noqa: E402
 from tests.policies.packed_checks import assert_no_cross_branch_leakage, lerobot_batch  # noqa: E402
 from tests.policies.tiny_pi import build_tiny_pi  # noqa: E402
 from vlash.core import features  # noqa: E402
-from vlash.policies import lerobot_adapters as la  # noqa: E402
+from vlash.training import lerobot as tl  # noqa: E402
 
 H, A, S, WIDTH = 4, 8, 8, 64
 
@@ -27,7 +27,7 @@ def _batch():
 
 
 def test_packed_loss_equals_per_offset_losses_and_lerobot_native_loss(pi0):
-    module = la.LeRobotTrainable(pi0)
+    module = tl.LeRobotTrainable(pi0)
     batch = _batch()
     b, n = 2, 3
     noise = torch.randn(b, n, H, A)
@@ -60,11 +60,11 @@ def test_packed_loss_equals_per_offset_losses_and_lerobot_native_loss(pi0):
 
 
 def test_no_cross_branch_gradient_leakage(pi0):
-    assert_no_cross_branch_leakage(la.LeRobotTrainable(pi0), _batch())
+    assert_no_cross_branch_leakage(tl.LeRobotTrainable(pi0), _batch())
 
 
 def test_trainable_forward_backward_with_padding_masks(pi0):
-    module = la.LeRobotTrainable(pi0).train()
+    module = tl.LeRobotTrainable(pi0).train()
     batch = _batch()
     pad = torch.zeros(2, 3, H, dtype=torch.bool)
     pad[0, 2] = True

@@ -12,7 +12,7 @@ from lerobot.policies.pi05.configuration_pi05 import PI05Config  # noqa: E402
 from tests.policies.packed_checks import assert_no_cross_branch_leakage, lerobot_batch  # noqa: E402
 from tests.policies.tiny_pi import build_tiny_pi  # noqa: E402
 from vlash.core import features  # noqa: E402
-from vlash.policies import lerobot_adapters as la  # noqa: E402
+from vlash.training import lerobot as tl  # noqa: E402
 
 H, A, WIDTH = 4, 8, 64
 
@@ -36,7 +36,7 @@ def _batch():
 
 @pytest.mark.parametrize("projection", [False, True])
 def test_packed_loss_equals_native_pi05_per_branch(pi05, projection):
-    module = la.LeRobotTrainable(pi05, pi05_state_projection=projection)
+    module = tl.LeRobotTrainable(pi05, pi05_state_projection=projection)
     batch = _batch()
     noise = torch.randn(2, 3, H, A)
     t = torch.rand(2, 3) * 0.9 + 0.05
@@ -73,7 +73,7 @@ def test_state_projection_makes_offset_state_count_without_leakage(pi05):
     for name, p in pi05.named_parameters():
         if "dense" in name:  # LeRobot zero-initializes the adaRMS modulation; pretend it is trained
             torch.nn.init.normal_(p, std=0.1)
-    module = la.LeRobotTrainable(pi05, pi05_state_projection=True)
+    module = tl.LeRobotTrainable(pi05, pi05_state_projection=True)
     torch.nn.init.normal_(module.state_projection.weight, std=0.5)
     assert_no_cross_branch_leakage(module, _batch())
     assert module.state_projection.weight in set(module.parameters())

@@ -11,7 +11,7 @@ from lerobot.policies.smolvla.modeling_smolvla import SmolVLAPolicy  # noqa: E40
 from tests.policies.packed_checks import assert_no_cross_branch_leakage, lerobot_batch  # noqa: E402
 from tests.policies.tiny_smolvlm import write_tiny_smolvlm  # noqa: E402
 from vlash.core import features  # noqa: E402
-from vlash.policies import lerobot_adapters as la  # noqa: E402
+from vlash.training import lerobot as tl  # noqa: E402
 
 H, A = 4, 8
 
@@ -46,7 +46,7 @@ def _batch():
 
 
 def test_packed_loss_equals_per_offset_and_native_smolvla_loss(smolvla):
-    module = la.LeRobotTrainable(smolvla)
+    module = tl.LeRobotTrainable(smolvla)
     batch = _batch()
     noise = torch.randn(2, 3, H, A)
     t = torch.rand(2, 3) * 0.9 + 0.05
@@ -77,4 +77,4 @@ def test_packed_loss_equals_per_offset_and_native_smolvla_loss(smolvla):
 
 
 def test_no_cross_branch_gradient_leakage(smolvla):
-    assert_no_cross_branch_leakage(la.LeRobotTrainable(smolvla), _batch())
+    assert_no_cross_branch_leakage(tl.LeRobotTrainable(smolvla), _batch())

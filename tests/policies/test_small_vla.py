@@ -209,8 +209,13 @@ def test_policy_implements_chunk_protocol():
 def test_save_and_load_pretrained_roundtrip(tmp_path):
     model = sv.SmallVLA(CFG)
     norm = _normalizer([0.0, 1.0, 2.0], [1.0] * 3, [0.0] * 2, [2.0] * 2)
-    sv.save_pretrained(tmp_path, model, norm)
-    m2, n2 = sv.load_pretrained(tmp_path)
+    from vlash.policies import pretrained
+
+    meta = pretrained.PolicyMeta("small_vla", CFG.horizon, ActionSpace.absolute(2, state_dim=3))
+    pretrained.save(sv.SmallVLAPolicy(model, norm, meta.action_space), tmp_path / "m", meta)
+    loaded, meta2 = pretrained.load(tmp_path / "m")
+    m2, n2 = loaded.model, loaded.normalizer
+    assert meta2 == meta
     assert m2.config == CFG
     for (k, a), (_, b) in zip(model.state_dict().items(), m2.state_dict().items(), strict=True):
         assert torch.equal(a, b), k

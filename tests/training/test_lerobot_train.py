@@ -15,6 +15,8 @@ from lerobot.policies.smolvla.modeling_smolvla import SmolVLAPolicy  # noqa: E40
 
 from tests.policies.tiny_smolvlm import write_tiny_smolvlm  # noqa: E402
 from vlash.policies import lerobot_adapters as la  # noqa: E402
+from vlash.policies import pretrained  # noqa: E402
+from vlash.training import lerobot as tl  # noqa: E402
 from vlash.training import trainer  # noqa: E402
 from vlash.training.config import DatasetConfig, OptimizerConfig, PolicyConfig, TrainConfig  # noqa: E402
 
@@ -43,7 +45,7 @@ def test_train_smolvla_from_a_lerobot_checkpoint(tmp_path):
         steps=2, batch_size=2, save_every=2, log_every=1, cpu=True, output_dir=str(tmp_path / "out"), progress=False,
     )  # fmt: skip
     ds = trainer.build_dataset(tc)
-    module = la.build_trainable(tc, ds)
+    module = tl.build_trainable(tc, ds)
     x = module.inputs(torch.utils.data.default_collate([ds[i] for i in range(2)]))
     assert x["state"].shape == (2, 3, 8) and x["actions"].shape == (2, 3, 4, 8)
     assert x["dim_mask"].tolist() == [True, True] + [False] * 6
@@ -57,8 +59,9 @@ def test_train_smolvla_from_a_lerobot_checkpoint(tmp_path):
     torch.testing.assert_close(got, expected, rtol=1e-4, atol=1e-4)
     res = trainer.train(tc)
     assert len(res.losses) == 2 and all(torch.isfinite(torch.tensor(res.losses)))
-    exported = tmp_path / "out/checkpoints/000002/pretrained"
+    exported = tmp_path / "out/checkpoints/000002/pretrained_model"
     assert json.loads((exported / "config.json").read_text())["type"] == "smolvla"
+    assert pretrained.read_meta(tmp_path / "out").policy_type == "smolvla"
     assert (exported / "policy_preprocessor.json").exists()
     reloaded = SmolVLAPolicy.from_pretrained(str(exported))
     trained = res.module.policy.state_dict()
@@ -80,3 +83,8 @@ def test_train_smolvla_from_a_lerobot_checkpoint(tmp_path):
     }
     chunk = chunk_policy.infer(obs)
     assert chunk.shape == (3, 4, 2) and np.isfinite(chunk).all()
+    # pretrained.load builds the same ChunkPolicy from the output dir, with the saved action space
+    loaded, meta = pretrained.load(tmp_path / "out")
+    assert isinstance(loaded, la.LeRobotChunkPolicy) and loaded.horizon == 4
+    assert loaded.action_space == meta.action_space == ActionSpace.absolute(2)
+    assert loaded.infer(obs).shape == (3, 4, 2)

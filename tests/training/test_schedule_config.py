@@ -66,3 +66,30 @@ def test_metrics_trim_drops_later_and_truncated_lines(tmp_path):
     )
     trainer._trim_metrics(path, 2)
     assert path.read_text() == '{"step": 1, "loss": 1.0}\n{"step": 2, "loss": 0.9}\n'
+
+
+@pytest.mark.parametrize("variant", ["plain", "offsets"])
+@pytest.mark.parametrize("task", ["balance", "catch", "goalie", "reach_jump", "whack_a_mole"])
+def test_shipped_flow_mixer_configs_parse_and_match_the_bench_configs(task, variant):
+    from vlash.bench import delays_train
+
+    cfg = cli.parse([str(CONFIGS / f"flow_mixer_{task}_{variant}.yaml")])
+    assert cfg == delays_train.train_config(task, variant)
+    assert cfg.policy.type == "flow_mixer" and cfg.dataset.kind == "sim_expert"
+    assert cfg.dataset.sim.task == task and cfg.dataset.action_kind == "delta"
+    assert cfg.dataset.max_offset == delays_train.VARIANTS[variant]
+    assert cfg.steps == delays_train.DEFAULT_STEPS[variant] == cfg.optimizer.decay_steps
+    o = cfg.optimizer
+    assert (o.lr, o.betas, o.weight_decay, o.grad_clip_norm) == (1e-3, (0.9, 0.999), 1e-4, 1.0)
+    assert (o.warmup_steps, o.decay_lr, cfg.batch_size) == (cfg.steps // 20, 0.0, 256)
+
+
+def test_flow_mixer_schedule_is_warmup_then_cosine_to_zero():
+    from vlash.bench import delays_train
+
+    o = delays_train.train_config("goalie", "plain").optimizer  # 2000 steps, warmup 100
+    assert schedule.lr_at(0, o) == pytest.approx(1e-3 / 101)
+    assert schedule.lr_at(99, o) == pytest.approx(1e-3 * 100 / 101)
+    assert schedule.lr_at(100, o) == pytest.approx(1e-3)
+    assert schedule.lr_at(1050, o) == pytest.approx(1e-3 * 0.5)
+    assert schedule.lr_at(2000, o) == pytest.approx(0.0, abs=1e-12)

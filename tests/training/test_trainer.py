@@ -1,4 +1,5 @@
-"""Trainer: exact resume (also after kill -9), LoRA checkpoints, packed DDP gradient sync."""
+"""Trainer: exact resume (also after kill -9), LoRA checkpoints, packed DDP gradient sync,
+the checkpoint layout (last symlink, keep_last_n), and the flow mixer through the same loop."""
 
 import json
 import os
@@ -14,6 +15,7 @@ import safetensors.torch
 import torch
 
 from vlash.core import features
+from vlash.policies import pretrained
 from vlash.policies import small_vla as sv
 from vlash.training import checkpoint, trainer
 from vlash.training.config import (
@@ -67,10 +69,10 @@ def test_resume_continues_the_loss_curve_exactly(tmp_path):
     assert [s for s, _ in _losses(tmp_path / "b")] == list(range(1, 7))
     np.testing.assert_allclose([x for _, x in _losses(tmp_path / "b")], ref.losses, rtol=1e-6)
     a = safetensors.torch.load_file(
-        str(tmp_path / "ref/checkpoints/000006/training/model.safetensors")
+        str(tmp_path / "ref/checkpoints/000006/training_state/model.safetensors")
     )
     b = safetensors.torch.load_file(
-        str(tmp_path / "b/checkpoints/000006/training/model.safetensors")
+        str(tmp_path / "b/checkpoints/000006/training_state/model.safetensors")
     )
     for k in a:
         torch.testing.assert_close(a[k], b[k], rtol=1e-6, atol=1e-7)
@@ -91,8 +93,7 @@ def test_kill_9_mid_run_then_resume_loses_nothing(tmp_path):
     try:
         deadline = time.time() + 60
         while (
-            checkpoint.latest_checkpoint(out) is None
-            or int(checkpoint.latest_checkpoint(out).name) < 6
+            checkpoint.last_checkpoint(out) is None or int(checkpoint.last_checkpoint(out).name) < 6
         ):
             assert proc.poll() is None and time.time() < deadline
             time.sleep(0.02)
@@ -101,7 +102,7 @@ def test_kill_9_mid_run_then_resume_loses_nothing(tmp_path):
     finally:
         if proc.poll() is None:
             proc.kill()
-    last = int(checkpoint.latest_checkpoint(out).name)
+    last = int(checkpoint.last_checkpoint(out).name)
     total = last + 3
     resumed = trainer.train(_cfg(out, steps=total))
     assert resumed.start_step == last
@@ -120,16 +121,17 @@ def test_lora_checkpoint_resume_applies_adapters_once(tmp_path):
     res = trainer.train(replace(cfg, steps=6))
     assert res.start_step == 3
     ck = tmp_path / "lora/checkpoints/000006"
-    weights = safetensors.torch.load_file(str(ck / "training/model.safetensors"))
+    weights = safetensors.torch.load_file(str(ck / "training_state/model.safetensors"))
     assert any("lora_A" in k for k in weights)
     assert not any(k.count("base_model") > 1 or k.count("lora_A") > 1 for k in weights)
-    assert (ck / "pretrained/adapter/adapter_config.json").exists()
+    assert (ck / "pretrained_model/adapter/adapter_config.json").exists()
     # merged weights load into a plain SmallVLA (no adapter keys) and match the adapted model
-    model, norm = sv.load_pretrained(ck / "pretrained")
+    loaded, _ = pretrained.load(ck)
+    model, norm = loaded.model, loaded.normalizer
     built = trainer.build_dataset(cfg)
     from vlash.training import modules
 
-    adapted = modules.build_trainable(cfg, built)
+    adapted = modules.build_trainable(cfg, built, trainer.action_space(cfg, built))
     adapted.load_state_dict(weights)
     batch = torch.utils.data.default_collate([built[i] for i in range(4)])
     inputs = sv.prepare_batch(batch, model.config, norm)
@@ -155,7 +157,8 @@ from vlash.training import modules, trainer
 out, rank = sys.argv[1], int(sys.argv[2])
 cfg = _cfg(out + "/run", steps=2, save_every=100, grad_accum=2, batch_size=2)
 torch.manual_seed(cfg.seed)
-init = modules.build_trainable(cfg, trainer.build_dataset(cfg)).state_dict()
+ds = trainer.build_dataset(cfg)
+init = modules.build_trainable(cfg, ds, trainer.action_space(cfg, ds)).state_dict()
 res = trainer.train(cfg)
 data = trainer.ShardedBatches(trainer.build_dataset(cfg), 2, rank, 2, cfg.seed).indices(0).tolist()
 params = {{k: v.detach().clone() for k, v in res.module.state_dict().items()}}

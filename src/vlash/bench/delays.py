@@ -41,6 +41,7 @@ from typing import Any
 import numpy as np
 
 from vlash.report import machine, table, write_json
+from vlash.runtime.modes import ModeName
 
 HORIZON = 8
 DELAYS = (0, 1, 2, 3, 4)
@@ -50,7 +51,7 @@ HORIZON_PANEL_DELAY = 1
 
 @dataclass(frozen=True)
 class Method:
-    mode: str
+    mode: ModeName
     """engine mode"""
     variant: str
     """checkpoint variant (vlash.bench.delays_train.VARIANTS)"""
@@ -118,18 +119,18 @@ class PolicyCache:
 
     def get(self, task: str, m: Method, action_kind: str = "delta"):
         from vlash.bench.delays_train import checkpoint_dir, checkpoint_disturbance
-        from vlash.policies import flow_mixer as fm
+        from vlash.policies import pretrained
 
         key = (task, m.variant, m.rtc_method)
         if key not in self._cache:
             path = checkpoint_dir(self.root, task, m.variant, action_kind)
-            if not (path / fm.CONFIG_FILE).is_file():
+            if not pretrained.is_checkpoint(path):
                 raise FileNotFoundError(
                     f"no checkpoint {path}; train it with: python -m vlash.bench.delays_train "
                     f"--tasks {task} --variants {m.variant} --out {self.root} "
                     f"--disturbance {self.disturbance}"
                 )
-            policy, meta = fm.load_checkpoint(
+            policy, meta = pretrained.load(
                 path, task=task, action_kind=action_kind, rtc_method=m.rtc_method
             )
             trained_at = checkpoint_disturbance(meta)
@@ -158,7 +159,7 @@ def evaluate_point(
     task = _tasks.make_task(
         task_name, n, action_kind="delta", seed=seed, disturbance=policies.disturbance
     )
-    offsets = tuple(meta["trained_offsets"]) if name == "vlash" else None
+    offsets = meta.trained_offsets if name == "vlash" else None
     start = time.perf_counter()
     success, tl = run_engine(
         task,
@@ -261,13 +262,13 @@ def plot(results: list[dict], path: Path, tasks: list[str], methods: list[str], 
         ):
             ax = axes[row][j]
             for name in methods:
-                pts = [
+                found = [
                     (x, lookup(results, task, name, d, k))
                     for x, (d, k) in zip(
                         [d for d, _ in xs] if key == 0 else [k for _, k in xs], xs, strict=True
                     )
                 ]
-                pts = [(x, r) for x, r in pts if r is not None]
+                pts = [(x, r) for x, r in found if r is not None]
                 if not pts:
                     continue
                 x = [a for a, _ in pts]
@@ -465,7 +466,7 @@ def main(argv: list[str] | None = None) -> int:
             "H": HORIZON,
             "action_kind": "delta",
             "checkpoints": {
-                f"{t}/{m}": policies.get(t, method(m))[1].get("train")
+                f"{t}/{m}": policies.get(t, method(m))[1].to_dict()["training"]
                 for t in tasks
                 for m in ("naive", "vlash")
                 if m in methods

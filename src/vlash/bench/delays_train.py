@@ -3,33 +3,40 @@
     python -m vlash.bench.delays_train                      # every task, both variants
     python -m vlash.bench.delays_train --tasks goalie --variants offsets --steps 8000
 
-For each task: roll out the scripted expert (delta actions, zero delay, re-planning every
-tick, at disturbance `--disturbance`, default `DISTURBANCE`) for `--episodes` episodes, keep
-the successful ones, and train the RTC paper's chunking flow policy (H=8, 4-block MLP-Mixer,
-flow matching) in two variants:
+Each checkpoint is one `vlash.training` run (`train_config` gives its TrainConfig; the same
+configs ship as configs/train/flow_mixer_<task>_<variant>.yaml for `vlash train`): the RTC
+paper's chunking flow policy (H=8, 4-block MLP-Mixer, flow matching) trained on the
+successful episodes of the task's scripted expert (delta actions, zero delay, re-planning
+every tick, at disturbance `--disturbance`, default `DISTURBANCE`), in two variants:
 
     plain    no offset augmentation (the Sync / Naive / RTC / BID baselines and the
              "future state without offsets" ablation)
     offsets  VLASH offset augmentation, d ~ U{0..max_offset} (max_offset = 4)
 
-Each checkpoint is a directory `<out>/<task>-<action kind>-<variant>/` with
-model.safetensors + config.json (task, action kind, max_offset, training settings, loss).
-An existing checkpoint is reused unless `--force`. One torch thread per process.
+Each checkpoint is a training output dir `<out>/<task>-<action kind>-<variant>/`
+(`vlash.policies.pretrained` layout; `pretrained.load` follows its checkpoints/last), saved
+once, at the end. An existing checkpoint is reused unless `--force` (one at another
+disturbance is an error). One torch thread per process.
 """
 
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
-import time
+import shutil
 from pathlib import Path
 
-import numpy as np
-import torch
-
-from vlash.policies import flow_mixer as fm
+from vlash.policies import pretrained as _pretrained
 from vlash.sim import tasks as _tasks
-from vlash.sim.demos import rollout_batch
+from vlash.training import trainer as _trainer
+from vlash.training.config import (
+    DatasetConfig,
+    OptimizerConfig,
+    PolicyConfig,
+    SimExpertConfig,
+    TrainConfig,
+)
 
 DEFAULT_OUT = "outputs/delays/checkpoints"
 DISTURBANCE = 0.25
@@ -50,46 +57,20 @@ def checkpoint_dir(out: str | Path, task: str, variant: str, action_kind: str = 
     return Path(out) / f"{task}-{action_kind}-{variant}"
 
 
-def checkpoint_disturbance(meta: dict) -> float:
-    """The disturbance a checkpoint's demos were recorded at (1.0 before it was recorded)."""
-    return float(meta.get("disturbance", 1.0))
+def checkpoint_disturbance(meta: _pretrained.PolicyMeta) -> float:
+    """The disturbance a checkpoint's demos were recorded at."""
+    if meta.sim_task is None:
+        raise ValueError("the checkpoint was not trained on a vlash.sim task")
+    return meta.sim_task.disturbance
 
 
-def expert_episodes(
-    task_name: str,
-    num_episodes: int,
-    action_kind: str = "delta",
-    seed: int = 0,
-    disturbance: float = DISTURBANCE,
-) -> list[fm.Episode]:
-    """`num_episodes` successful zero-delay expert episodes (batched rollouts)."""
-    task = _tasks.make_task(
-        task_name, min(num_episodes, 1024), action_kind=action_kind, disturbance=disturbance
-    )
-    expert = _tasks.make_expert(task)
-    out: list[fm.Episode] = []
-    batch = 0
-    while len(out) < num_episodes:
-        for ep in rollout_batch(task, expert, seed=seed + 7919 * batch):
-            if ep["success"] and len(out) < num_episodes:
-                out.append(
-                    fm.Episode(
-                        ep["observation.state"], ep["observation.environment_state"], ep["action"]
-                    )
-                )
-        batch += 1
-        if batch > 20:
-            raise RuntimeError(f"{task_name}: the expert succeeds too rarely to collect demos")
-    return out
-
-
-def train_one(
+def train_config(
     task_name: str,
     variant: str,
     out: str | Path = DEFAULT_OUT,
     *,
     episodes: int = 1024,
-    steps: int = 8000,
+    steps: int | None = None,
     width: int = 48,
     channel_hidden: int = 128,
     batch_size: int = 256,
@@ -97,72 +78,88 @@ def train_one(
     seed: int = 0,
     action_kind: str = "delta",
     disturbance: float = DISTURBANCE,
-    force: bool = False,
     log_every: int = 500,
-    data: list[fm.Episode] | None = None,
-) -> Path:
-    """Train (or reuse) one checkpoint; returns its directory."""
-    path = checkpoint_dir(out, task_name, variant, action_kind)
-    if (path / fm.CONFIG_FILE).is_file() and not force:
-        cached = checkpoint_disturbance(json.loads((path / fm.CONFIG_FILE).read_text()))
-        if cached != disturbance:
-            raise ValueError(
-                f"{path} was trained at disturbance {cached}, not {disturbance}: "
-                "pass --force to retrain it or --out for another cache"
-            )
-        print(f"{path}: cached", flush=True)
-        return path
-    torch.set_num_threads(1)
-    start = time.perf_counter()
-    if data is None:
-        data = expert_episodes(task_name, episodes, action_kind, seed, disturbance)
-    ep = data[0]
-    cfg = fm.FlowMixerConfig(
-        state_dim=ep.state.shape[1],
-        env_dim=ep.env_state.shape[1],
-        action_dim=ep.action.shape[1],
-        width=width,
-        channel_hidden=channel_hidden,
-    )
-    space = _tasks.make_task(task_name, 1, action_kind=action_kind).action_space
-    policy = fm.make_policy(data, space, cfg, seed=seed)
-    max_offset = VARIANTS[variant]
-    losses = fm.fit(
-        policy,
-        data,
+) -> TrainConfig:
+    """One checkpoint's training run. The old in-policy `fit` loop as config: AdamW lr 1e-3
+    (betas 0.9/0.999, weight decay 1e-4), grad clip 1.0, linear warmup over steps // 20 then
+    cosine to 0, batch 256, single-offset samples with d ~ U{0..max_offset}."""
+    steps = DEFAULT_STEPS[variant] if steps is None else steps
+    return TrainConfig(
+        dataset=DatasetConfig(
+            kind="sim_expert",
+            max_offset=VARIANTS[variant],
+            shared_observation=False,
+            action_kind=action_kind,  # type: ignore[arg-type]
+            sim=SimExpertConfig(
+                task=task_name, episodes=episodes, disturbance=disturbance, seed=seed
+            ),
+        ),
+        policy=PolicyConfig(
+            type="flow_mixer", horizon=8, width=width, channel_hidden=channel_hidden, num_steps=5
+        ),
+        optimizer=OptimizerConfig(
+            lr=lr,
+            betas=(0.9, 0.999),
+            weight_decay=1e-4,
+            grad_clip_norm=1.0,
+            warmup_steps=max(1, steps // 20),
+            decay_steps=steps,
+            decay_lr=0.0,
+        ),
+        output_dir=str(checkpoint_dir(out, task_name, variant, action_kind)),
         steps=steps,
         batch_size=batch_size,
-        lr=lr,
-        max_offset=max_offset,
         seed=seed,
-        log_every=log_every,
+        save_every=steps,
+        keep_last_n=1,
+        log_every=log_every or steps,
+        cpu=True,
+        num_threads=1,
+        progress=False,
     )
-    meta = {
-        "task": task_name,
-        "variant": variant,
-        "disturbance": disturbance,
-        "max_offset": max_offset,
-        "trained_offsets": list(range(max_offset + 1)),
-        "train": {
-            "episodes": len(data),
-            "steps": steps,
-            "batch_size": batch_size,
-            "lr": lr,
-            "seed": seed,
-            "final_loss": float(np.mean(losses[-100:])),
-            "wall_s": round(time.perf_counter() - start, 1),
-        },
-    }
-    fm.save_checkpoint(policy, path, meta)
+
+
+def _cached(path: Path, disturbance: float) -> bool:
+    """True when `path` holds a checkpoint; one at another disturbance is a ValueError."""
+    if not _pretrained.is_checkpoint(path):
+        return False
+    cached = checkpoint_disturbance(_pretrained.read_meta(path))
+    if cached != disturbance:
+        raise ValueError(
+            f"{path} was trained at disturbance {cached}, not {disturbance}: "
+            "pass --force to retrain it or --out for another cache"
+        )
+    return True
+
+
+def train_one(
+    task_name: str,
+    variant: str,
+    out: str | Path = DEFAULT_OUT,
+    *,
+    force: bool = False,
+    **settings,
+) -> Path:
+    """Train (or reuse) one checkpoint; returns its output dir. `settings`: `train_config`'s."""
+    cfg = train_config(task_name, variant, out, **settings)
+    path = Path(cfg.output_dir)
+    if force and path.exists():
+        shutil.rmtree(path)
+    if _cached(path, cfg.dataset.sim.disturbance):
+        print(f"{path}: cached", flush=True)
+        return path
+    _trainer.train(cfg)
+    meta = _pretrained.read_meta(path)
+    assert meta.training is not None
     print(
-        f"{path}: trained in {meta['train']['wall_s']} s, loss {meta['train']['final_loss']:.4f}",
+        f"{path}: trained in {meta.training.wall_s} s, loss {meta.training.final_loss:.4f}",
         flush=True,
     )
     return path
 
 
 def main(argv: list[str] | None = None) -> int:
-    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p = argparse.ArgumentParser(description=(__doc__ or "").splitlines()[0])
     p.add_argument("--tasks", nargs="*", default=sorted(_tasks.TASKS))
     p.add_argument("--variants", nargs="*", default=list(VARIANTS))
     p.add_argument("--out", default=DEFAULT_OUT)
@@ -181,29 +178,24 @@ def main(argv: list[str] | None = None) -> int:
             p.error(f"unknown variant {v!r}; valid: {sorted(VARIANTS)}")
     summary = {}
     for name in args.tasks:
-        data = None
         for v in args.variants:
-            if not (checkpoint_dir(args.out, name, v) / fm.CONFIG_FILE).is_file() or args.force:
-                data = data or expert_episodes(
-                    name, args.episodes, seed=args.seed, disturbance=args.disturbance
-                )
             try:
                 path = train_one(
                     name,
                     v,
                     args.out,
                     episodes=args.episodes,
-                    steps=args.steps or DEFAULT_STEPS[v],
+                    steps=args.steps,
                     width=args.width,
                     channel_hidden=args.channel_hidden,
                     seed=args.seed,
                     disturbance=args.disturbance,
                     force=args.force,
-                    data=data,
                 )
             except ValueError as e:  # a cached checkpoint of another disturbance
                 p.error(str(e))
-            summary[path.name] = json.loads((path / fm.CONFIG_FILE).read_text())["train"]
+            training = _pretrained.read_meta(path).training
+            summary[path.name] = dataclasses.asdict(training) if training else None
     print(json.dumps(summary, indent=2))
     return 0
 

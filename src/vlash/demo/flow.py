@@ -92,11 +92,11 @@ class FlowDemoConfig:
                 raise ValueError(f"unknown {name} {value!r}; valid: {list(valid)}")
 
 
-def _load(path: str | Path, **kw: Any) -> tuple[Any, dict[str, Any]]:
-    """(policy, checkpoint metadata) through the package's checkpoint loader."""
-    from vlash.policies import flow_mixer as fm
+def _load(path: str | Path, **kw: Any) -> tuple[Any, Any]:
+    """(policy, checkpoint metadata: a `PolicyMeta`) through the package's checkpoint loader."""
+    from vlash.policies import pretrained
 
-    return fm.load_checkpoint(path, **kw)
+    return pretrained.load(path, **kw)
 
 
 @dataclass(frozen=True)
@@ -216,9 +216,9 @@ def run(cfg: FlowDemoConfig) -> dict[str, Any]:
         base_ckpt = DEFAULT_BASELINE_CHECKPOINT if not cfg.checkpoint else ckpt
     # validate in this process first: clear errors before anything is spawned
     policy, meta = _load(ckpt, num_threads=1)
-    task_name = cfg.task or meta["task"]
+    task_name = cfg.task or (meta.sim_task.task if meta.sim_task else "")
     _tasks.task_classes(task_name)  # unknown task: error listing the valid ones
-    action_kind = meta["action_kind"]
+    action_kind = meta.action_kind
     policies, metas = {}, {}
     for role, path in (("vlash", ckpt), ("baseline", base_ckpt)):
         policies[role], metas[role] = _load(path, task=task_name, action_kind=action_kind)
@@ -246,8 +246,9 @@ def run(cfg: FlowDemoConfig) -> dict[str, Any]:
             )
     events = cfg.events
     ticks = cfg.ticks or task_cfg.episode_steps + 1
-    offsets = tuple(meta.get("trained_offsets") or ()) or None
-    disturbance = float(meta.get("disturbance", 1.0))  # the world the policy was trained in
+    offsets = meta.trained_offsets
+    # the world the policy was trained in
+    disturbance = meta.sim_task.disturbance if meta.sim_task else 1.0
     factories = {
         role: FlowPolicyFactory(str(path), task_name, action_kind, inference_ms / 1e3)
         for role, path in (("vlash", ckpt), ("baseline", base_ckpt))
@@ -312,7 +313,7 @@ def run(cfg: FlowDemoConfig) -> dict[str, Any]:
     payload = {
         "config": dataclasses.asdict(cfg)
         | {"checkpoint": str(ckpt), "baseline_checkpoint": str(base_ckpt), "task": task_name},
-        "checkpoints": metas,
+        "checkpoints": {role: m.to_dict() for role, m in metas.items()},
         "machine": machine(),
         "results": rows,
     }

@@ -9,20 +9,16 @@ action tokens, conditioned on the observation vector, trained by flow matching.
 
 Sampling is 5 Euler steps (`vlash.core.flow`); with an `RTCGuidance` the policy inpaints
 the frozen prefix by guided sampling with the real VJP, or by BID (`vlash.core.rtc`).
-`fit` trains it on in-memory episodes, optionally with VLASH's offset augmentation
-(state and chunk `d ~ U{0..max_offset}` ticks after the observation, `vlash.data.offsets`).
-`save_checkpoint` / `load_checkpoint`: safetensors weights (normalization included) + a JSON
-config with the task, action kind and offsets; loading refuses another task or action kind.
+Training is `vlash train` with policy.type=flow_mixer (`vlash.training`), optionally with
+VLASH's offset augmentation (state and chunk `d ~ U{0..max_offset}` ticks after the
+observation, `vlash.data.offsets`); checkpoints are `vlash.policies.pretrained`'s format.
 """
 
 from __future__ import annotations
 
 import contextlib
-import dataclasses
-import json
 from collections.abc import Iterator, Sequence
 from dataclasses import dataclass
-from pathlib import Path
 from typing import Literal
 
 import numpy as np
@@ -34,7 +30,6 @@ from vlash.core import flow as _flow
 from vlash.core import rtc as _rtc
 from vlash.core.action_space import ActionSpace
 from vlash.core.normalize import FeatureStats, Normalizer
-from vlash.data import offsets as _offsets
 from vlash.policies.base import Observation, RTCGuidance
 
 
@@ -280,7 +275,7 @@ def make_policy(
     cfg: FlowMixerConfig | None = None,
     seed: int = 0,
 ) -> FlowMixerPolicy:
-    """A fresh policy sized and normalized for `episodes`."""
+    """A fresh policy sized and normalized for `episodes` (training: `vlash.training`)."""
     ep = episodes[0]
     cfg = cfg or FlowMixerConfig(
         state_dim=ep.state.shape[1], env_dim=ep.env_state.shape[1], action_dim=ep.action.shape[1]
@@ -289,119 +284,3 @@ def make_policy(
     acts = np.concatenate([e.action for e in episodes])
     torch.manual_seed(seed)
     return FlowMixerPolicy(cfg, action_space, fit_normalizer(obs, acts), seed=seed)
-
-
-def fit(
-    policy: FlowMixerPolicy,
-    episodes: Sequence[Episode],
-    *,
-    steps: int = 3000,
-    batch_size: int = 256,
-    lr: float = 1e-3,
-    max_offset: int = 0,
-    seed: int = 0,
-    log_every: int = 0,
-) -> list[float]:
-    """Train on episodes; each sample: environment state at t, robot state and action chunk
-    at t + d (d ~ U{0..max_offset}; 0 = no offset augmentation). Returns the losses."""
-    trajectories = [_offsets.Trajectory(state=e.state, action=e.action) for e in episodes]
-    dataset = _offsets.OffsetDataset(
-        _offsets.TrajectorySource(trajectories),
-        _offsets.OffsetConfig(max_offset=max_offset, horizon=policy.horizon),
-    )
-    env = torch.as_tensor(np.concatenate([e.env_state for e in episodes]), dtype=torch.float32)
-    rng = np.random.default_rng(seed)
-    opt = torch.optim.AdamW(policy.model.parameters(), lr=lr, weight_decay=1e-4)
-    warmup = max(1, steps // 20)
-    sched = torch.optim.lr_scheduler.LambdaLR(
-        opt, lambda i: min(1.0, (i + 1) / warmup) * 0.5 * (1 + np.cos(np.pi * min(i / steps, 1.0)))
-    )
-    losses: list[float] = []
-    policy.train()
-    with torch_threads(policy.cfg.num_threads):
-        for step in range(steps):
-            t = rng.integers(0, len(dataset), batch_size)
-            batch = dataset.read(t, rng.integers(0, max_offset + 1, batch_size))
-            obs = batch[_features.STATE]
-            if policy.cfg.env_dim:
-                obs = torch.cat([obs, env[torch.as_tensor(t)]], -1)
-            loss = policy.loss(obs, batch[_features.ACTION], batch[_offsets.IS_PAD])
-            opt.zero_grad(set_to_none=True)
-            loss.backward()
-            nn.utils.clip_grad_norm_(policy.model.parameters(), 1.0)
-            opt.step()
-            sched.step()
-            losses.append(loss.item())
-            if log_every and (step + 1) % log_every == 0:
-                print(f"step {step + 1}: loss {np.mean(losses[-log_every:]):.4f}", flush=True)
-    policy.eval()
-    return losses
-
-
-# ---- checkpoints ------------------------------------------------------------------------
-WEIGHTS_FILE = "model.safetensors"
-CONFIG_FILE = "config.json"
-
-
-def save_checkpoint(policy: FlowMixerPolicy, path: str | Path, meta: dict) -> Path:
-    """Write `path`/model.safetensors (weights + normalization stats, float32) and
-    `path`/config.json ({"policy": FlowMixerConfig fields, "action_kind", "task",
-    "max_offset", ...} from `meta`)."""
-    from safetensors.torch import save_file
-
-    path = Path(path)
-    path.mkdir(parents=True, exist_ok=True)
-    state = {k: v.detach().contiguous().float() for k, v in policy.state_dict().items()}
-    save_file(state, str(path / WEIGHTS_FILE))
-    kinds = set(policy.action_space.kinds)
-    config = {
-        "format": "vlash.flow_mixer/1",
-        "policy": dataclasses.asdict(policy.cfg),
-        "action_kind": kinds.pop() if len(kinds) == 1 else "mixed",
-        **meta,
-    }
-    (path / CONFIG_FILE).write_text(json.dumps(config, indent=2) + "\n")
-    return path
-
-
-def load_checkpoint(
-    path: str | Path,
-    *,
-    task: str | None = None,
-    action_kind: str | None = None,
-    **overrides,
-) -> tuple[FlowMixerPolicy, dict]:
-    """(policy, its config.json) from a `save_checkpoint` directory. `task` / `action_kind`:
-    what the caller will run it on; a checkpoint of another task or action kind is refused
-    with a clear error. `overrides`: FlowMixerConfig fields that do not change the weights
-    (rtc_method, beta, bid_samples, num_steps, num_threads)."""
-    from safetensors.torch import load_file
-
-    path = Path(path)
-    cfg_file = path / CONFIG_FILE
-    if not cfg_file.is_file() or not (path / WEIGHTS_FILE).is_file():
-        raise FileNotFoundError(
-            f"{path} is not a flow-mixer checkpoint (needs {CONFIG_FILE} and {WEIGHTS_FILE})"
-        )
-    meta = json.loads(cfg_file.read_text())
-    if task is not None and meta.get("task") != task:
-        raise ValueError(
-            f"checkpoint {path} was trained on task {meta.get('task')!r}, not {task!r}"
-        )
-    if action_kind is not None and meta.get("action_kind") != action_kind:
-        raise ValueError(
-            f"checkpoint {path} predicts {meta.get('action_kind')!r} actions, the task uses "
-            f"{action_kind!r}; valid: a checkpoint trained with action_kind={action_kind!r}"
-        )
-    allowed = {"rtc_method", "beta", "bid_samples", "num_steps", "num_threads"}
-    bad = sorted(set(overrides) - allowed)
-    if bad:
-        raise ValueError(f"cannot override {bad} when loading; valid: {sorted(allowed)}")
-    cfg = FlowMixerConfig(**{**meta["policy"], **overrides})
-    if cfg.rtc_method not in ("guided", "bid"):
-        raise ValueError(f"unknown rtc_method {cfg.rtc_method!r}; valid: ['guided', 'bid']")
-    space = ActionSpace.uniform(meta["action_kind"], cfg.action_dim)
-    policy = FlowMixerPolicy(cfg, space, identity_normalizer(cfg))
-    policy.load_state_dict(load_file(str(path / WEIGHTS_FILE)))
-    policy.eval()
-    return policy, meta

@@ -9,11 +9,12 @@ eps - a); the conversion happens here, at the edge.
 
 Loading goes through LeRobot: `PI0Policy.from_pretrained(path_or_repo_id)` and
 `make_pre_post_processors` (normalization and tokenization as LeRobot does it).
+The trainable module (LeRobot's preprocessor + the packed loss, LoRA) is
+`vlash.training.lerobot.LeRobotTrainable`; nothing here imports `vlash.training`.
 """
 
 from __future__ import annotations
 
-from pathlib import Path
 from typing import Any
 
 import torch
@@ -21,12 +22,9 @@ from torch import Tensor, nn
 
 from vlash.core import features as _features
 from vlash.core import images as _images
-from vlash.data import offsets as _offsets
-from vlash.policies import packed_flow as _packed_flow
 
 OBS_LANGUAGE_TOKENS = "observation.language.tokens"
 OBS_LANGUAGE_ATTENTION_MASK = "observation.language.attention_mask"
-_PASSTHROUGH = (_offsets.IS_PAD, _offsets.BRANCH_VALID, _offsets.OFFSET)
 
 
 class Pi0Backbone:
@@ -217,145 +215,6 @@ def zero_state_projection(policy: nn.Module) -> nn.Linear:
     return proj
 
 
-def _pad_last(x: Tensor, dim: int) -> Tensor:
-    return x if x.shape[-1] >= dim else torch.nn.functional.pad(x, (0, dim - x.shape[-1]))
-
-
-class LeRobotTrainable(nn.Module):
-    """A LeRobot pi0, pi0.5 or SmolVLA policy as a vlash trainable module: `forward(batch, seed)`
-    returns the packed shared-observation flow loss (the plain loss for single-offset batches).
-
-    preprocessor: LeRobot's policy preprocessor (normalization + tokenization); None when the
-    batch already carries normalized tensors and language tokens (tests).
-    """
-
-    def __init__(
-        self,
-        policy: nn.Module,
-        preprocessor: Any = None,
-        postprocessor: Any = None,
-        *,
-        pi05_state_projection: bool = False,
-    ):
-        super().__init__()
-        self.policy = policy  # possibly PEFT-wrapped; adapters live inside `base`'s modules
-        self.preprocessor = preprocessor
-        self.postprocessor = postprocessor
-        base = policy.get_base_model() if hasattr(policy, "get_base_model") else policy
-        self._base = [base]  # a list, so the module is not registered twice
-        kind = type(base).__name__
-        if kind == "PI0Policy":
-            self.backbone: Any = Pi0Backbone(base.model)
-        elif kind == "SmolVLAPolicy":
-            self.backbone = SmolVLABackbone(base.model)
-        elif kind == "PI05Policy":
-            self.state_projection = zero_state_projection(base) if pi05_state_projection else None
-            self.backbone = Pi05Backbone(base.model, self.state_projection)
-        else:
-            raise ValueError(
-                f"no packed adapter for {kind}; available: PI0Policy, PI05Policy, SmolVLAPolicy"
-            )
-
-    @property
-    def base(self) -> nn.Module:
-        return self._base[0]
-
-    def inputs(self, batch: dict[str, Any]) -> dict[str, Any]:
-        """Raw (or preprocessed) offset batch -> observation tuple, state, actions and masks."""
-        keep = {k: batch[k] for k in _PASSTHROUGH if k in batch}
-        branch_state = torch.as_tensor(batch[_features.STATE])
-        if self.preprocessor is not None:
-            batch = dict(batch)
-            if isinstance(self.backbone, Pi05Backbone) and branch_state.dim() == 3:
-                batch[_features.STATE] = branch_state[:, 0]  # the prompt carries s_t (offset 0)
-            batch = self.preprocessor(batch)
-            if isinstance(self.backbone, Pi05Backbone) and branch_state.dim() == 3:
-                batch[_features.STATE] = self._normalize_state(branch_state)
-        cfg = self.base.config
-        prep = getattr(self.base, "_preprocess_images", None) or self.base.prepare_images
-        images, img_masks = prep(batch)  # LeRobot's own image path
-        device = images[0].device
-        state = _pad_last(
-            torch.as_tensor(batch[_features.STATE]).float().to(device), cfg.max_state_dim
-        )
-        actions = torch.as_tensor(batch[_features.ACTION]).float().to(device)
-        single = actions.dim() == 3
-        action_dim = actions.shape[-1]
-        actions = _pad_last(actions, cfg.max_action_dim)
-        if single:
-            state, actions = state[:, None], actions[:, None]
-        out = {
-            "observation": (
-                images,
-                img_masks,
-                batch[OBS_LANGUAGE_TOKENS].to(device),
-                batch[OBS_LANGUAGE_ATTENTION_MASK].to(device).bool(),
-            ),
-            "state": state,
-            "actions": actions,
-            "dim_mask": torch.arange(cfg.max_action_dim, device=device) < action_dim,
-        }
-        if _offsets.IS_PAD in keep:
-            out["action_is_pad"] = (
-                torch.as_tensor(keep[_offsets.IS_PAD]).bool().to(device).reshape(actions.shape[:3])
-            )
-        if _offsets.BRANCH_VALID in keep:
-            out["branch_valid"] = (
-                torch.as_tensor(keep[_offsets.BRANCH_VALID])
-                .bool()
-                .to(device)
-                .reshape(actions.shape[:2])
-            )
-        return out
-
-    def flow_loss(
-        self,
-        batch: dict[str, Any],
-        noise: Tensor | None = None,
-        time: Tensor | None = None,
-        generator=None,
-    ):
-        x = self.inputs(batch)
-        return _packed_flow.packed_flow_loss(
-            self.backbone,
-            x["observation"],
-            x["state"],
-            x["actions"],
-            noise=noise,
-            time=time,
-            action_is_pad=x.get("action_is_pad"),
-            branch_valid=x.get("branch_valid"),
-            dim_mask=x["dim_mask"],
-            generator=generator,
-        )
-
-    def forward(self, batch: dict[str, Any], seed: int) -> dict[str, Tensor]:
-        device = next(self.policy.parameters()).device
-        g = torch.Generator(device=device).manual_seed(seed)
-        out = self.flow_loss(batch, generator=g)
-        return {"loss": out.loss, "valid_branches": out.valid.sum()}
-
-    def export(self, directory: Path) -> None:
-        """LeRobot's checkpoint layout (config.json + model.safetensors + processors)."""
-        from vlash.training import lora as _lora
-
-        policy = _lora.merged_copy(self.policy)
-        policy.save_pretrained(str(directory))
-        for proc in (self.preprocessor, self.postprocessor):
-            if proc is not None:
-                proc.save_pretrained(str(directory))
-        if _lora.is_lora(self.policy):
-            _lora.save_adapters(self.policy, directory / "adapter")
-        if getattr(self, "state_projection", None) is not None:
-            import safetensors.torch
-
-            proj = {
-                k: v.detach().cpu().contiguous()
-                for k, v in self.state_projection.state_dict().items()
-            }
-            safetensors.torch.save_file(proj, str(directory / "vlash_state_projection.safetensors"))
-
-
 _POLICY_CLASSES = {
     "pi0": ("lerobot.policies.pi0.modeling_pi0", "PI0Policy"),
     "smolvla": ("lerobot.policies.smolvla.modeling_smolvla", "SmolVLAPolicy"),
@@ -384,26 +243,6 @@ def load_policy(
     )
     return policy, pre, post
 
-
-def build_trainable(cfg: Any, dataset: _offsets.OffsetDataset) -> nn.Module:
-    """Trainer entry point for LeRobot policy types (pretrained_path is required)."""
-    p = cfg.policy
-    if not p.pretrained_path:
-        raise ValueError(f"policy.pretrained_path is required for policy.type={p.type}")
-    stats = {k: {s: torch.as_tensor(v) for s, v in d.items()} for k, d in dataset.stats().items()}
-    policy, pre, post = load_policy(p.type, p.pretrained_path, stats)
-    if policy.config.chunk_size != dataset.config.horizon:
-        raise ValueError(
-            f"dataset horizon {dataset.config.horizon} != policy chunk_size {policy.config.chunk_size}; "
-            "set policy.horizon to the policy's chunk size"
-        )
-    if cfg.lora.enabled:
-        from vlash.training import lora as _lora
-
-        policy = _lora.apply_lora(policy, cfg.lora)
-    module = LeRobotTrainable(policy, pre, post, pi05_state_projection=p.pi05_state_projection)
-    module.state_stats = {k: v.float() for k, v in stats[_features.STATE].items()}
-    return module
 
 
 class LeRobotChunkPolicy:

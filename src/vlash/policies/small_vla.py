@@ -11,14 +11,11 @@ prefix once, caches its keys/values, and integrates the flow with Euler steps.
 
 from __future__ import annotations
 
-import json
 from collections.abc import Callable, Mapping, Sequence
-from dataclasses import asdict, dataclass
-from pathlib import Path
+from dataclasses import dataclass
 from typing import Any, Literal
 
 import numpy as np
-import safetensors.torch
 import torch
 import torch.nn.functional as F
 from torch import Tensor, nn
@@ -383,31 +380,3 @@ class SmallVLAPolicy:
             a = _rtc.guided_sample(velocity, noise, target, weights, self.num_steps or c.num_steps)
         a = self.normalizer.unnormalize(_features.ACTION, a)
         return a.cpu().numpy().astype(np.float64)
-
-
-# ---- checkpoints ----------------------------------------------------------------------------
-
-CONFIG_FILE, WEIGHTS_FILE, STATS_FILE = "config.json", "model.safetensors", "stats.json"
-
-
-def save_pretrained(directory: str | Path, model: SmallVLA, normalizer: Normalizer) -> None:
-    """config.json + model.safetensors + stats.json (the normalization statistics)."""
-    d = Path(directory)
-    d.mkdir(parents=True, exist_ok=True)
-    (d / CONFIG_FILE).write_text(
-        json.dumps({"type": "small_vla", **asdict(model.config)}, indent=2)
-    )
-    state = {k: v.detach().cpu().contiguous() for k, v in model.state_dict().items()}
-    safetensors.torch.save_file(state, str(d / WEIGHTS_FILE))
-    (d / STATS_FILE).write_text(json.dumps(normalizer.to_stats(), indent=2))
-
-
-def load_pretrained(
-    directory: str | Path, device: torch.device | str = "cpu"
-) -> tuple[SmallVLA, Normalizer]:
-    d = Path(directory)
-    raw = json.loads((d / CONFIG_FILE).read_text())
-    raw.pop("type", None)
-    model = SmallVLA(SmallVLAConfig(**raw))
-    model.load_state_dict(safetensors.torch.load_file(str(d / WEIGHTS_FILE), device=str(device)))
-    return model.to(device), Normalizer.from_stats(json.loads((d / STATS_FILE).read_text()))

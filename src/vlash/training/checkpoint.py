@@ -1,14 +1,17 @@
-"""Checkpoints that survive kill -9: each is written to a temporary folder and renamed into
-place, and `latest` names the newest complete one.
+"""Checkpoints that survive kill -9, in LeRobot's layout: each step is written to a temporary
+folder and renamed into place, then ``last`` is re-pointed at it (a symlink, replaced
+atomically) and step folders beyond `keep_last_n` are deleted.
 
     <output_dir>/checkpoints/000400/
-        training/model.safetensors     trainable module (LoRA: the adapted model, adapters once)
-        training/optimizer.pt          optimizer and scheduler state
-        training/state.json            step, epoch position, world size
-        pretrained/                    the exported policy (merged weights, config, stats)
-        pretrained/adapter/            LoRA adapters (PEFT format), when LoRA is on
+        pretrained_model/              the exported policy (`vlash.policies.pretrained`)
+        training_state/model.safetensors     trainable module (LoRA: the unmerged adapted model)
+        training_state/optimizer_state.pt    optimizer and scheduler state
+        training_state/training_step.json    step, world size, micro-batches, recent losses
         train_config.yaml
-    <output_dir>/checkpoints/latest    "000400"
+    <output_dir>/checkpoints/last -> 000400
+
+Nothing else needs saving for an exact resume: batches, offsets and noise are all derived
+from (seed, step) (see `vlash.training.trainer`).
 """
 
 from __future__ import annotations
@@ -23,18 +26,57 @@ from typing import Any
 import safetensors.torch
 import torch
 
+from vlash.policies.pretrained import CHECKPOINTS_DIR, LAST, PRETRAINED_DIR, TRAINING_STATE_DIR
+
+MODULE_FILE = "model.safetensors"
+OPTIMIZER_FILE = "optimizer_state.pt"
+STEP_FILE = "training_step.json"
+CONFIG_FILE = "train_config.yaml"
+
 
 def checkpoints_dir(output_dir: str | Path) -> Path:
-    return Path(output_dir) / "checkpoints"
+    return Path(output_dir) / CHECKPOINTS_DIR
 
 
-def latest_checkpoint(output_dir: str | Path) -> Path | None:
+def step_dirs(output_dir: str | Path) -> list[Path]:
+    """Complete step checkpoints, oldest first."""
     root = checkpoints_dir(output_dir)
-    marker = root / "latest"
-    if not marker.exists():
+    if not root.is_dir():
+        return []
+    steps = [p for p in root.iterdir() if p.name.isdigit() and not p.is_symlink()]
+    return sorted(
+        (p for p in steps if (p / TRAINING_STATE_DIR / STEP_FILE).is_file()),
+        key=lambda p: int(p.name),
+    )
+
+
+def last_checkpoint(output_dir: str | Path) -> Path | None:
+    """The step folder ``last`` points to (None before the first complete save)."""
+    link = checkpoints_dir(output_dir) / LAST
+    if not link.is_symlink():
         return None
-    path = root / marker.read_text().strip()
-    return path if (path / "training" / "state.json").exists() else None
+    path = link.parent / os.readlink(link)
+    return path if (path / TRAINING_STATE_DIR / STEP_FILE).is_file() else None
+
+
+def _point_last(root: Path, name: str) -> None:
+    tmp = root / f".{LAST}.tmp"
+    if tmp.is_symlink() or tmp.exists():
+        tmp.unlink()
+    os.symlink(name, tmp)
+    os.replace(tmp, root / LAST)
+
+
+def prune(output_dir: str | Path, keep_last_n: int) -> list[Path]:
+    """Delete all but the newest `keep_last_n` step folders (0 = keep all); never the one
+    ``last`` points to. Returns the deleted folders."""
+    if keep_last_n <= 0:
+        return []
+    last = last_checkpoint(output_dir)
+    doomed = [p for p in step_dirs(output_dir)[:-keep_last_n] if last is None or p != last]
+    for p in doomed:
+        shutil.rmtree(p)
+    return doomed
 
 
 def save_checkpoint(
@@ -46,29 +88,30 @@ def save_checkpoint(
     state: dict[str, Any],
     config_yaml: str,
     export: Callable[[Path], None],
+    keep_last_n: int = 0,
 ) -> Path:
     root = checkpoints_dir(output_dir)
     name = f"{step:06d}"
     tmp = root / f".{name}.tmp"
     if tmp.exists():
         shutil.rmtree(tmp)
-    (tmp / "training").mkdir(parents=True)
+    training = tmp / TRAINING_STATE_DIR
+    training.mkdir(parents=True)
     weights = {k: v.detach().cpu().contiguous() for k, v in module.state_dict().items()}
-    safetensors.torch.save_file(weights, str(tmp / "training" / "model.safetensors"))
+    safetensors.torch.save_file(weights, str(training / MODULE_FILE))
     torch.save(
         {"optimizer": optimizer.state_dict(), "scheduler": scheduler.state_dict()},
-        tmp / "training" / "optimizer.pt",
+        training / OPTIMIZER_FILE,
     )
-    (tmp / "training" / "state.json").write_text(json.dumps({"step": step, **state}, indent=2))
-    (tmp / "train_config.yaml").write_text(config_yaml)
-    export(tmp / "pretrained")
+    (training / STEP_FILE).write_text(json.dumps({"step": step, **state}, indent=2))
+    (tmp / CONFIG_FILE).write_text(config_yaml)
+    export(tmp / PRETRAINED_DIR)
     final = root / name
     if final.exists():
         shutil.rmtree(final)
     os.replace(tmp, final)
-    marker_tmp = root / ".latest.tmp"
-    marker_tmp.write_text(name)
-    os.replace(marker_tmp, root / "latest")
+    _point_last(root, name)
+    prune(output_dir, keep_last_n)
     return final
 
 
@@ -76,13 +119,14 @@ def load_checkpoint(
     path: Path, module: torch.nn.Module, optimizer: torch.optim.Optimizer, scheduler: Any
 ) -> dict[str, Any]:
     """Load weights into an already-built (and, with LoRA, already-adapted) module."""
-    weights = safetensors.torch.load_file(str(path / "training" / "model.safetensors"))
+    training = path / TRAINING_STATE_DIR
+    weights = safetensors.torch.load_file(str(training / MODULE_FILE))
     missing, unexpected = module.load_state_dict(weights, strict=False)
     if unexpected or missing:
         raise RuntimeError(
             f"checkpoint {path} does not match the model: missing {missing[:5]}, unexpected {unexpected[:5]}"
         )
-    opt = torch.load(path / "training" / "optimizer.pt", weights_only=False)
+    opt = torch.load(training / OPTIMIZER_FILE, weights_only=False)
     optimizer.load_state_dict(opt["optimizer"])
     scheduler.load_state_dict(opt["scheduler"])
-    return json.loads((path / "training" / "state.json").read_text())
+    return json.loads((training / STEP_FILE).read_text())

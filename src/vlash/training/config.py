@@ -1,7 +1,8 @@
 """Typed training configuration, read from YAML with `--a.b=c` overrides (draccus).
 
 Defaults are the paper's appendix: AdamW lr 5e-5, betas (0.9, 0.95), weight decay 1e-10,
-cosine decay with 1,000 warmup steps down to 2.5e-6 over 30,000 steps.
+cosine decay with 1,000 warmup steps down to 2.5e-6 over 30,000 steps. The flow mixer's
+configs (`vlash.bench.delays_train`, configs/train/flow_mixer_*.yaml) set their own.
 """
 
 from __future__ import annotations
@@ -11,36 +12,56 @@ from typing import Literal
 
 
 @dataclass(frozen=True)
-class DatasetConfig:
-    """kind: "lerobot" (a LeRobotDataset v3.0: repo_id, optional local root) or "synthetic"
-    (the in-memory reaching task of `vlash.data.synthetic`)."""
+class SimExpertConfig:
+    """Rollouts of a `vlash.sim.tasks` scripted expert (zero delay, re-planning every tick;
+    successful episodes only), generated in memory (`vlash.sim.demos.expert_trajectories`)."""
 
-    kind: Literal["lerobot", "synthetic"] = "synthetic"
+    task: str = "goalie"
+    episodes: int = 1024
+    disturbance: float = 1.0
+    seed: int = 0
+
+
+@dataclass(frozen=True)
+class DatasetConfig:
+    """kind: "lerobot" (a LeRobotDataset v3.0: repo_id, optional local root), "synthetic"
+    (the in-memory reaching task of `vlash.data.synthetic`) or "sim_expert" (`sim`).
+    action_kind: how the recorded actions drive the state (saved in the checkpoint's action
+    space; for sim_expert it also selects the task's action kind)."""
+
+    kind: Literal["lerobot", "synthetic", "sim_expert"] = "synthetic"
     repo_id: str | None = None
     root: str | None = None
     max_offset: int = 3
     shared_observation: bool = True
     state_from: Literal["state", "action"] = "state"
+    action_kind: Literal["delta", "absolute"] = "absolute"
     synthetic_episodes: int = 16
     synthetic_length: int = 24
+    sim: SimExpertConfig = field(default_factory=SimExpertConfig)
 
 
 @dataclass(frozen=True)
 class PolicyConfig:
-    """type: small_vla | pi0 | pi05 | smolvla. pretrained_path: a checkpoint directory or a hub
-    repo id (LeRobot policies load it with LeRobot's own `from_pretrained`)."""
+    """type: small_vla | flow_mixer | pi0 | pi05 | smolvla. pretrained_path: a checkpoint
+    directory or a hub repo id (LeRobot policies load it with LeRobot's own `from_pretrained`).
+    width / num_steps: None = the policy's own default (small_vla 64 / 10, flow_mixer 128 / 5)."""
 
-    type: Literal["small_vla", "pi0", "pi05", "smolvla"] = "small_vla"
+    type: Literal["small_vla", "flow_mixer", "pi0", "pi05", "smolvla"] = "small_vla"
     pretrained_path: str | None = None
     horizon: int = 8
+    width: int | None = None
+    num_steps: int | None = None
     # small_vla sizes
     image_size: int = 32
     patch_size: int = 8
     max_text_len: int = 24
-    width: int = 64
     depth: int = 2
     heads: int = 4
-    num_steps: int = 10
+    # flow_mixer sizes (the RTC paper's MLP-Mixer)
+    num_blocks: int = 4
+    token_hidden: int = 32
+    channel_hidden: int = 256
     # pi0.5 only: the authors' optional zero-initialized state projection
     pi05_state_projection: bool = False
 
@@ -70,7 +91,9 @@ class LoRAConfig:
 @dataclass(frozen=True)
 class TrainConfig:
     """batch_size is per process and per micro-step; the effective batch is
-    batch_size * grad_accum * processes (* Delta_max + 1 branches in shared mode)."""
+    batch_size * grad_accum * processes (* Delta_max + 1 branches in shared mode).
+    keep_last_n: step checkpoints kept after each save (0 = all). num_threads: torch
+    intra-op threads for the run (None = torch's default; the flow mixer wants 1)."""
 
     dataset: DatasetConfig = field(default_factory=DatasetConfig)
     policy: PolicyConfig = field(default_factory=PolicyConfig)
@@ -83,7 +106,9 @@ class TrainConfig:
     num_workers: int = 0
     seed: int = 0
     save_every: int = 1000
+    keep_last_n: int = 3
     log_every: int = 10
     resume: bool = True
     cpu: bool = False
+    num_threads: int | None = None
     progress: bool = True

@@ -8,6 +8,8 @@ import copy
 import sys
 from pathlib import Path
 
+from typing import Any
+
 from torch import nn
 
 from vlash.training.config import LoRAConfig
@@ -34,10 +36,10 @@ def is_lora(model: nn.Module) -> bool:
     return peft is not None and isinstance(model, peft.PeftModel)
 
 
-def merged_copy(model: nn.Module) -> nn.Module:
+def merged_copy(model: Any) -> Any:
     """A copy of the base model with the adapters merged in (the training model is untouched)."""
     return copy.deepcopy(model).merge_and_unload() if is_lora(model) else model
 
 
-def save_adapters(model: nn.Module, directory: Path) -> None:
+def save_adapters(model: Any, directory: Path) -> None:
     model.save_pretrained(str(directory))

@@ -1,13 +1,19 @@
-"""The training loop: offset dataset -> trainable module -> AdamW + cosine schedule, with
-gradient accumulation (no_sync between micro-steps), accelerate for multiple processes,
-checkpoints that resume exactly (same batches, offsets, noise and flow times), metrics in
-`metrics.jsonl`, and a progress bar.
+"""The one training loop of vlash, for every policy type (small_vla, flow_mixer, pi0, pi05,
+smolvla): offset dataset -> trainable module -> AdamW + cosine schedule, with gradient
+accumulation (no_sync between micro-steps), accelerate for multiple processes, checkpoints
+in the `vlash.policies.pretrained` layout that resume exactly (same batches, offsets, noise
+and flow times), metrics in `metrics.jsonl`, and a progress bar.
+
+Batches are read whole (`OffsetDataset.batch`: one fancy index per column for in-memory
+sources), so a small state-based policy trains at the speed of its own forward/backward.
 """
 
 from __future__ import annotations
 
+import functools
 import json
 import time
+from collections import deque
 from collections.abc import Iterator
 from dataclasses import dataclass
 from pathlib import Path
@@ -18,14 +24,18 @@ import numpy as np
 import torch
 from tqdm import tqdm
 
+from vlash.core.action_space import ActionSpace
 from vlash.data import offsets as _offsets
 from vlash.data import synthetic as _synthetic
+from vlash.policies import pretrained as _pretrained
 from vlash.training import checkpoint as _ckpt
 from vlash.training import modules as _modules
 from vlash.training import schedule as _schedule
 from vlash.training.config import TrainConfig
 
 METRICS_FILE = "metrics.jsonl"
+LOSS_WINDOW = 100
+"""The checkpoint's final_loss: mean of the last (up to) this many steps' losses."""
 
 
 def build_dataset(cfg: TrainConfig) -> _offsets.OffsetDataset:
@@ -40,8 +50,18 @@ def build_dataset(cfg: TrainConfig) -> _offsets.OffsetDataset:
         if not d.repo_id:
             raise ValueError("dataset.repo_id is required for dataset.kind=lerobot")
         source = _offsets.LeRobotSource.from_repo(d.repo_id, root=d.root)
+    elif d.kind == "sim_expert":
+        from vlash.sim import demos as _demos
+
+        source = _offsets.TrajectorySource(
+            _demos.expert_trajectories(
+                d.sim.task, d.sim.episodes, d.action_kind, d.sim.seed, d.sim.disturbance
+            )
+        )
     else:
-        raise ValueError(f"unknown dataset kind {d.kind!r}")
+        raise ValueError(
+            f"unknown dataset kind {d.kind!r}; valid: ['lerobot', 'sim_expert', 'synthetic']"
+        )
     ocfg = _offsets.OffsetConfig(
         max_offset=d.max_offset,
         horizon=cfg.policy.horizon,
@@ -49,6 +69,75 @@ def build_dataset(cfg: TrainConfig) -> _offsets.OffsetDataset:
         state_from=d.state_from,
     )
     return _offsets.OffsetDataset(source, ocfg, seed=cfg.seed)
+
+
+def action_space(cfg: TrainConfig, dataset: _offsets.OffsetDataset) -> ActionSpace:
+    """What the actions mean (saved in the checkpoint): a sim task's own action space, else
+    dataset.action_kind on every dimension with the identity state <- action map."""
+    if cfg.dataset.kind == "sim_expert":
+        from vlash.sim import tasks as _tasks
+
+        return _tasks.make_task(
+            cfg.dataset.sim.task, 1, action_kind=cfg.dataset.action_kind
+        ).action_space
+    state_dim, action_dim = dataset.source.state.shape[1], dataset.source.action.shape[1]
+    return ActionSpace.uniform(cfg.dataset.action_kind, action_dim, state_dim=state_dim)
+
+
+def _dataset_meta(
+    cfg: TrainConfig, dataset: _offsets.OffsetDataset, given: bool
+) -> _pretrained.DatasetMeta:
+    d = cfg.dataset
+    starts, ends = dataset.source.episode_bounds
+    kind: _pretrained.DatasetKind
+    if given:
+        kind, text = "in_memory", "an OffsetDataset given to trainer.train"
+    elif d.kind == "lerobot":
+        kind, text = "lerobot", f"LeRobotDataset {d.repo_id}" + (f" at {d.root}" if d.root else "")
+    elif d.kind == "sim_expert":
+        kind = "sim_expert"
+        text = (
+            f"vlash.sim scripted expert on {d.sim.task} ({d.action_kind} actions, disturbance "
+            f"{d.sim.disturbance}, seed {d.sim.seed}; successful episodes only)"
+        )
+    else:
+        kind, text = "synthetic", f"vlash.data.synthetic reaching (seed {cfg.seed})"
+    return _pretrained.DatasetMeta(kind, text, len(starts), int(ends[-1]))
+
+
+def policy_meta(
+    cfg: TrainConfig,
+    dataset: _offsets.OffsetDataset,
+    space: ActionSpace,
+    *,
+    steps: int,
+    recent_losses: list[float],
+    wall_s: float,
+    given_dataset: bool = False,
+) -> _pretrained.PolicyMeta:
+    """The checkpoint's vlash.json at `steps`."""
+    d = cfg.dataset
+    sim = (
+        _pretrained.SimTaskMeta(d.sim.task, d.action_kind, d.sim.disturbance)
+        if d.kind == "sim_expert" and not given_dataset
+        else None
+    )
+    return _pretrained.PolicyMeta(
+        policy_type=cfg.policy.type,
+        horizon=cfg.policy.horizon,
+        action_space=space,
+        trained_offsets=tuple(range(dataset.config.max_offset + 1)),
+        dataset=_dataset_meta(cfg, dataset, given_dataset),
+        training=_pretrained.TrainingMeta(
+            steps=steps,
+            batch_size=cfg.batch_size * cfg.grad_accum,
+            lr=cfg.optimizer.lr,
+            seed=cfg.seed,
+            final_loss=float(np.mean(recent_losses)) if recent_losses else float("nan"),
+            wall_s=round(wall_s, 1),
+        ),
+        sim_task=sim,
+    )
 
 
 class ShardedBatches(torch.utils.data.Dataset):
@@ -83,7 +172,7 @@ class ShardedBatches(torch.utils.data.Dataset):
 
     def __getitem__(self, k: int) -> dict[str, Any]:
         self.dataset.set_epoch(k // self.per_epoch)
-        return torch.utils.data.default_collate([self.dataset[int(i)] for i in self.indices(k)])
+        return self.dataset.batch(self.indices(k))
 
 
 def _batches(sharded: ShardedBatches, start: int, num_workers: int) -> Iterator[dict[str, Any]]:
@@ -122,23 +211,40 @@ class TrainResult:
     world_size: int
 
 
-def train(cfg: TrainConfig) -> TrainResult:
+def train(cfg: TrainConfig, dataset: _offsets.OffsetDataset | None = None) -> TrainResult:
+    """Train (or resume, from checkpoints/last) the policy of `cfg`. `dataset`: an offset
+    dataset to use instead of cfg.dataset (programmatic use; resuming needs the same one).
+    cfg.num_threads holds for the run; torch's thread count is restored after it."""
+    threads = torch.get_num_threads()
+    if cfg.num_threads is not None:
+        torch.set_num_threads(cfg.num_threads)
+    try:
+        return _train(cfg, dataset)
+    finally:
+        torch.set_num_threads(threads)
+
+
+def _train(cfg: TrainConfig, dataset: _offsets.OffsetDataset | None) -> TrainResult:
     from accelerate import Accelerator
 
+    wall_start = time.perf_counter()
     acc = Accelerator(cpu=cfg.cpu, gradient_accumulation_steps=cfg.grad_accum)
     torch.manual_seed(cfg.seed)
     out_dir = Path(cfg.output_dir)
-    dataset = build_dataset(cfg)
-    module = _modules.build_trainable(cfg, dataset)
+    given = dataset is not None
+    dataset = build_dataset(cfg) if dataset is None else dataset
+    space = action_space(cfg, dataset)
+    module = _modules.build_trainable(cfg, dataset, space)
     params = [p for p in module.parameters() if p.requires_grad]
     o = cfg.optimizer
     optimizer = torch.optim.AdamW(
-        params, lr=o.lr, betas=tuple(o.betas), weight_decay=o.weight_decay, eps=o.eps
+        params, lr=o.lr, betas=(o.betas[0], o.betas[1]), weight_decay=o.weight_decay, eps=o.eps
     )
     scheduler = _schedule.make_scheduler(optimizer, o)
     model, optimizer = acc.prepare(module, optimizer)
-    start = 0
-    ckpt = _ckpt.latest_checkpoint(out_dir) if cfg.resume else None
+    start, wall_before = 0, 0.0
+    recent: deque[float] = deque(maxlen=LOSS_WINDOW)
+    ckpt = _ckpt.last_checkpoint(out_dir) if cfg.resume else None
     if ckpt is not None:
         state = _ckpt.load_checkpoint(ckpt, acc.unwrap_model(model), optimizer.optimizer, scheduler)
         if state.get("world_size", 1) != acc.num_processes:
@@ -146,12 +252,14 @@ def train(cfg: TrainConfig) -> TrainResult:
                 f"note: resuming a {state.get('world_size')}-process run on {acc.num_processes} processes"
             )
         start = int(state["step"])
+        recent.extend(state.get("recent_losses", []))
+        wall_before = float(state.get("wall_s", 0.0))
         acc.print(f"resuming from {ckpt} (step {start})")
     metrics_path = out_dir / METRICS_FILE
     if acc.is_main_process:
         out_dir.mkdir(parents=True, exist_ok=True)
         _trim_metrics(metrics_path, start)
-    config_yaml = draccus.dump(cfg)
+    config_yaml = draccus.dump(cfg) or ""
     sharded = ShardedBatches(
         dataset, cfg.batch_size, acc.process_index, acc.num_processes, cfg.seed
     )
@@ -181,6 +289,7 @@ def train(cfg: TrainConfig) -> TrainResult:
         scheduler.step()
         loss = acc.gather(torch.stack(micro_losses).mean()[None]).mean().item()
         losses.append(loss)
+        recent.append(loss)
         done = step + 1
         bar.update(1)
         bar.set_postfix(loss=f"{loss:.4f}", lr=f"{lr:.2e}")
@@ -198,15 +307,31 @@ def train(cfg: TrainConfig) -> TrainResult:
             acc.wait_for_everyone()
             if acc.is_main_process:
                 unwrapped = acc.unwrap_model(model)
+                wall = wall_before + time.perf_counter() - wall_start
+                meta = policy_meta(
+                    cfg,
+                    dataset,
+                    space,
+                    steps=done,
+                    recent_losses=list(recent),
+                    wall_s=wall,
+                    given_dataset=given,
+                )
                 _ckpt.save_checkpoint(
                     out_dir,
                     done,
                     unwrapped,
                     optimizer.optimizer,
                     scheduler,
-                    {"world_size": acc.num_processes, "micro_batches": done * cfg.grad_accum},
+                    {
+                        "world_size": acc.num_processes,
+                        "micro_batches": done * cfg.grad_accum,
+                        "recent_losses": list(recent),
+                        "wall_s": wall,
+                    },
                     config_yaml,
-                    unwrapped.export,
+                    functools.partial(unwrapped.export, meta=meta),
+                    keep_last_n=cfg.keep_last_n,
                 )
             acc.wait_for_everyone()
     bar.close()

@@ -1,0 +1,194 @@
+"""LeRobot policies (pi0, pi0.5, SmolVLA) as vlash trainable modules: LeRobot's preprocessor,
+the packed shared-observation flow loss over the backbones of `vlash.policies.lerobot_adapters`,
+LoRA applied once, and an export in LeRobot's checkpoint layout (+ vlash.json)."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+import torch
+from torch import Tensor, nn
+
+from vlash.core import features as _features
+from vlash.data import offsets as _offsets
+from vlash.policies import packed_flow as _packed_flow
+from vlash.policies import pretrained as _pretrained
+from vlash.policies.lerobot_adapters import (
+    OBS_LANGUAGE_ATTENTION_MASK,
+    OBS_LANGUAGE_TOKENS,
+    Pi0Backbone,
+    Pi05Backbone,
+    SmolVLABackbone,
+    load_policy,
+    zero_state_projection,
+)
+from vlash.training import lora as _lora
+from vlash.training.config import TrainConfig
+
+_PASSTHROUGH = (_offsets.IS_PAD, _offsets.BRANCH_VALID, _offsets.OFFSET)
+
+
+def _pad_last(x: Tensor, dim: int) -> Tensor:
+    return x if x.shape[-1] >= dim else torch.nn.functional.pad(x, (0, dim - x.shape[-1]))
+
+
+class LeRobotTrainable(nn.Module):
+    """A LeRobot pi0, pi0.5 or SmolVLA policy as a vlash trainable module: `forward(batch, seed)`
+    returns the packed shared-observation flow loss (the plain loss for single-offset batches).
+
+    preprocessor: LeRobot's policy preprocessor (normalization + tokenization); None when the
+    batch already carries normalized tensors and language tokens (tests).
+    """
+
+    policy: Any  # a LeRobot policy, possibly PEFT-wrapped
+    state_projection: nn.Linear | None
+    state_stats: dict[str, Tensor]
+
+    def __init__(
+        self,
+        policy: Any,
+        preprocessor: Any = None,
+        postprocessor: Any = None,
+        *,
+        pi05_state_projection: bool = False,
+    ):
+        super().__init__()
+        self.policy = policy  # possibly PEFT-wrapped; adapters live inside `base`'s modules
+        self.preprocessor = preprocessor
+        self.postprocessor = postprocessor
+        base: Any = policy.get_base_model() if hasattr(policy, "get_base_model") else policy
+        self._base = [base]  # a list, so the module is not registered twice
+        kind = type(base).__name__
+        if kind == "PI0Policy":
+            self.backbone: Any = Pi0Backbone(base.model)
+        elif kind == "SmolVLAPolicy":
+            self.backbone = SmolVLABackbone(base.model)
+        elif kind == "PI05Policy":
+            self.state_projection = zero_state_projection(base) if pi05_state_projection else None
+            self.backbone = Pi05Backbone(base.model, self.state_projection)
+        else:
+            raise ValueError(
+                f"no packed adapter for {kind}; available: PI0Policy, PI05Policy, SmolVLAPolicy"
+            )
+
+    @property
+    def base(self) -> Any:
+        return self._base[0]
+
+    def inputs(self, batch: dict[str, Any]) -> dict[str, Any]:
+        """Raw (or preprocessed) offset batch -> observation tuple, state, actions and masks."""
+        keep = {k: batch[k] for k in _PASSTHROUGH if k in batch}
+        branch_state = torch.as_tensor(batch[_features.STATE])
+        if self.preprocessor is not None:
+            batch = dict(batch)
+            if isinstance(self.backbone, Pi05Backbone) and branch_state.dim() == 3:
+                batch[_features.STATE] = branch_state[:, 0]  # the prompt carries s_t (offset 0)
+            batch = self.preprocessor(batch)
+            if isinstance(self.backbone, Pi05Backbone) and branch_state.dim() == 3:
+                raise NotImplementedError(
+                    "pi0.5 with LeRobot's preprocessor on shared-observation batches: the offset "
+                    "branch states would need LeRobot's quantile normalization, which vlash does "
+                    "not implement yet (the trainable module never had it)"
+                )
+        cfg = self.base.config
+        prep = getattr(self.base, "_preprocess_images", None) or self.base.prepare_images
+        images, img_masks = prep(batch)  # LeRobot's own image path
+        device = images[0].device
+        state = _pad_last(
+            torch.as_tensor(batch[_features.STATE]).float().to(device), cfg.max_state_dim
+        )
+        actions = torch.as_tensor(batch[_features.ACTION]).float().to(device)
+        single = actions.dim() == 3
+        action_dim = actions.shape[-1]
+        actions = _pad_last(actions, cfg.max_action_dim)
+        if single:
+            state, actions = state[:, None], actions[:, None]
+        out = {
+            "observation": (
+                images,
+                img_masks,
+                batch[OBS_LANGUAGE_TOKENS].to(device),
+                batch[OBS_LANGUAGE_ATTENTION_MASK].to(device).bool(),
+            ),
+            "state": state,
+            "actions": actions,
+            "dim_mask": torch.arange(cfg.max_action_dim, device=device) < action_dim,
+        }
+        if _offsets.IS_PAD in keep:
+            out["action_is_pad"] = (
+                torch.as_tensor(keep[_offsets.IS_PAD]).bool().to(device).reshape(actions.shape[:3])
+            )
+        if _offsets.BRANCH_VALID in keep:
+            out["branch_valid"] = (
+                torch.as_tensor(keep[_offsets.BRANCH_VALID])
+                .bool()
+                .to(device)
+                .reshape(actions.shape[:2])
+            )
+        return out
+
+    def flow_loss(
+        self,
+        batch: dict[str, Any],
+        noise: Tensor | None = None,
+        time: Tensor | None = None,
+        generator=None,
+    ):
+        x = self.inputs(batch)
+        return _packed_flow.packed_flow_loss(
+            self.backbone,
+            x["observation"],
+            x["state"],
+            x["actions"],
+            noise=noise,
+            time=time,
+            action_is_pad=x.get("action_is_pad"),
+            branch_valid=x.get("branch_valid"),
+            dim_mask=x["dim_mask"],
+            generator=generator,
+        )
+
+    def forward(self, batch: dict[str, Any], seed: int) -> dict[str, Tensor]:
+        device = next(self.policy.parameters()).device
+        g = torch.Generator(device=device).manual_seed(seed)
+        out = self.flow_loss(batch, generator=g)
+        return {"loss": out.loss, "valid_branches": out.valid.sum()}
+
+    def export(self, directory: Path, meta: _pretrained.PolicyMeta) -> None:
+        """LeRobot's checkpoint layout (config.json + model.safetensors + processors) + vlash.json."""
+        policy = _lora.merged_copy(self.policy)
+        policy.save_pretrained(str(directory))
+        for proc in (self.preprocessor, self.postprocessor):
+            if proc is not None:
+                proc.save_pretrained(str(directory))
+        if _lora.is_lora(self.policy):
+            _lora.save_adapters(self.policy, directory / "adapter")
+        projection = getattr(self, "state_projection", None)
+        if projection is not None:
+            import safetensors.torch
+
+            proj = {k: v.detach().cpu().contiguous() for k, v in projection.state_dict().items()}
+            safetensors.torch.save_file(proj, str(directory / "vlash_state_projection.safetensors"))
+        _pretrained.write_meta(directory, meta)
+
+
+def build_trainable(cfg: TrainConfig, dataset: _offsets.OffsetDataset) -> LeRobotTrainable:
+    """Trainer entry point for LeRobot policy types (pretrained_path is required)."""
+    p = cfg.policy
+    if not p.pretrained_path:
+        raise ValueError(f"policy.pretrained_path is required for policy.type={p.type}")
+    stats = {k: {s: torch.as_tensor(v) for s, v in d.items()} for k, d in dataset.stats().items()}
+    loaded = load_policy(p.type, p.pretrained_path, stats)
+    policy: Any = loaded[0]
+    pre, post = loaded[1], loaded[2]
+    if policy.config.chunk_size != dataset.config.horizon:
+        raise ValueError(
+            f"dataset horizon {dataset.config.horizon} != policy chunk_size {policy.config.chunk_size}; "
+            "set policy.horizon to the policy's chunk size"
+        )
+    if cfg.lora.enabled:
+        policy = _lora.apply_lora(policy, cfg.lora)
+    module = LeRobotTrainable(policy, pre, post, pi05_state_projection=p.pi05_state_projection)
+    module.state_stats = {k: v.float() for k, v in stats[_features.STATE].items()}
+    return module
