@@ -7,7 +7,6 @@ from __future__ import annotations
 import copy
 import sys
 from pathlib import Path
-
 from typing import Any
 
 from torch import nn
