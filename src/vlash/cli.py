@@ -5,6 +5,7 @@ vlash demo scripted [--key=value ...] four modes, scripted policy on a 2-joint r
 vlash bench engine [--json FILE]      runtime overhead and control jitter
 vlash bench finetune [--json FILE]    shared-observation training speed-up
 vlash bench delays [--json FILE]      success vs delay on the dynamic tasks
+vlash bench gpu [--json FILE]         full-size pi0.5 / SmolVLA latency and fine-tuning (GPU)
 vlash train CONFIG.yaml [--a.b=c ...] fine-tune with offsets
 """
 
@@ -17,6 +18,7 @@ BENCHES = {
     "engine": "vlash.bench.engine",
     "finetune": "vlash.bench.finetune",
     "delays": "vlash.bench.delays",
+    "gpu": "vlash.bench.gpu",
 }
 
 

@@ -5,7 +5,7 @@ import torch
 from vlash.core import features
 from vlash.core.action_space import ActionSpace
 from vlash.data import offsets
-from vlash.policies import base
+from vlash.runtime import interfaces as base
 from vlash.policies import small_vla as sv
 
 CFG = sv.SmallVLAConfig(

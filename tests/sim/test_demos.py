@@ -14,7 +14,7 @@ lerobot_dataset = pytest.importorskip("lerobot.datasets.lerobot_dataset")
 @pytest.mark.parametrize("images", [False, True])
 def test_demos_round_trip_through_lerobot(tmp_path, images):
     root = tmp_path / "ds"
-    cfg = demos.DemoConfig(
+    cfg = demos.DemoDatasetConfig(
         task="reach_jump",
         action_kind="delta",
         num_episodes=3,

@@ -71,7 +71,7 @@ def test_train_smolvla_from_a_lerobot_checkpoint(tmp_path):
     import numpy as np
 
     from vlash.core.action_space import ActionSpace
-    from vlash.policies import base
+    from vlash.runtime import interfaces as base
 
     policy, pre, post = la.load_policy("smolvla", str(exported))
     chunk_policy = la.LeRobotChunkPolicy(policy, pre, post, ActionSpace.absolute(2))

@@ -30,7 +30,7 @@ from vlash.core import flow as _flow
 from vlash.core import rtc as _rtc
 from vlash.core.action_space import ActionSpace
 from vlash.core.normalize import FeatureStats, Normalizer
-from vlash.policies.base import Observation, RTCGuidance
+from vlash.runtime.interfaces import Observation, RTCGuidance
 
 
 @dataclass(frozen=True)

@@ -27,10 +27,15 @@ OBS_LANGUAGE_TOKENS = "observation.language.tokens"
 OBS_LANGUAGE_ATTENTION_MASK = "observation.language.attention_mask"
 
 
+LeRobotModule = Any
+"""A LeRobot policy or model module. Typed loosely on purpose: LeRobot's modules are reached
+through attributes (`model.embed_prefix`, `config.chunk_size`) that `nn.Module` does not type."""
+
+
 class Pi0Backbone:
     """`PrefixSuffixBackbone` over LeRobot's PI0Pytorch (``policy.model``)."""
 
-    def __init__(self, model: nn.Module):
+    def __init__(self, model: LeRobotModule):
         self.model = model
 
     def embed_prefix(
@@ -89,7 +94,7 @@ class SmolVLABackbone:
     each s_i sits at position P and A_i at P+1.., exactly where a lone example puts them.
     """
 
-    def __init__(self, model: nn.Module):
+    def __init__(self, model: LeRobotModule):
         self.model = model
 
     def __call__(self, observation: tuple, state: Tensor, x_t: Tensor, t: Tensor) -> Tensor:
@@ -158,7 +163,7 @@ class Pi05Backbone:
     (zero at initialization, so the pretrained model's outputs are unchanged).
     """
 
-    def __init__(self, model: nn.Module, state_projection: nn.Linear | None = None):
+    def __init__(self, model: LeRobotModule, state_projection: nn.Linear | None = None):
         self.model = model
         self.state_projection = state_projection
 
@@ -206,7 +211,7 @@ class Pi05Backbone:
         return v.reshape(b, n, h, -1)
 
 
-def zero_state_projection(policy: nn.Module) -> nn.Linear:
+def zero_state_projection(policy: LeRobotModule) -> nn.Linear:
     """The optional pi0.5 state projection: max_state_dim -> expert width, zero-initialized."""
     width = policy.model.action_in_proj.out_features
     proj = nn.Linear(policy.config.max_state_dim, width)
@@ -251,7 +256,9 @@ class LeRobotChunkPolicy:
     state (current or rolled forward) is under ``observation.state``. No RTC here: LeRobot's
     RTC skips the real VJP (see the project notes), so `supports_rtc` is False."""
 
-    def __init__(self, policy: nn.Module, preprocessor: Any, postprocessor: Any, action_space: Any):
+    def __init__(
+        self, policy: LeRobotModule, preprocessor: Any, postprocessor: Any, action_space: Any
+    ):
         self.policy = policy.eval()
         self.preprocessor, self.postprocessor = preprocessor, postprocessor
         self._action_space = action_space

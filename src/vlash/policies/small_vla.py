@@ -26,7 +26,7 @@ from vlash.core import images as _images
 from vlash.core import packing as _packing
 from vlash.core.action_space import ActionSpace
 from vlash.core.normalize import Normalizer
-from vlash.policies.base import Observation, RTCGuidance
+from vlash.runtime.interfaces import Observation, RTCGuidance
 
 
 @dataclass(frozen=True)

@@ -32,7 +32,7 @@ JOINT_NAMES = ["shoulder", "elbow"]
 
 
 @dataclass(frozen=True)
-class DemoConfig:
+class DemoDatasetConfig:
     task: str = "goalie"
     action_kind: ActionKind = "delta"
     num_episodes: int = 100
@@ -121,7 +121,7 @@ def expert_trajectories(
     return out
 
 
-def write_demos(repo_id: str, root: str | Path, cfg: DemoConfig = DemoConfig()):
+def write_demos(repo_id: str, root: str | Path, cfg: DemoDatasetConfig = DemoDatasetConfig()):
     """Roll out the expert and write `cfg.num_episodes` episodes; returns the dataset."""
     from lerobot.datasets.lerobot_dataset import LeRobotDataset  # heavy: import on use
 
@@ -189,7 +189,7 @@ def main() -> None:
     parser.add_argument("--repo-id", default=None)
     parser.add_argument("--root", required=True)
     args = parser.parse_args()
-    cfg = DemoConfig(
+    cfg = DemoDatasetConfig(
         task=args.task,
         action_kind=args.action_kind,
         num_episodes=args.episodes,
