@@ -5,8 +5,8 @@ import torch
 from vlash.core import features
 from vlash.core.action_space import ActionSpace
 from vlash.data import offsets
-from vlash.runtime import interfaces as base
 from vlash.policies import small_vla as sv
+from vlash.runtime import interfaces as base
 
 CFG = sv.SmallVLAConfig(
     state_dim=3,
