@@ -1,3 +1,5 @@
+from dataclasses import dataclass
+
 import numpy as np
 import pytest
 import torch
@@ -10,6 +12,23 @@ from vlash.runtime.interfaces import ChunkPolicy, RTCGuidance
 TINY = fm.FlowMixerConfig(
     state_dim=2, env_dim=1, action_dim=2, width=16, num_blocks=2, token_hidden=8, channel_hidden=32
 )
+
+
+@dataclass(frozen=True)
+class Episode:
+    """One in-memory demonstration: state [T, S], env_state [T, E], action [T, A]."""
+
+    state: np.ndarray
+    env_state: np.ndarray
+    action: np.ndarray
+
+
+def make_policy(episodes, action_space, cfg, seed=0):
+    """An untrained policy normalized for `episodes` (training goes through vlash.training)."""
+    obs = np.concatenate([np.concatenate([e.state, e.env_state], 1) for e in episodes])
+    acts = np.concatenate([e.action for e in episodes])
+    torch.manual_seed(seed)
+    return fm.FlowMixerPolicy(cfg, action_space, fm.fit_normalizer(obs, acts), seed=seed)
 
 
 def _episodes(n=40, length=20, seed=0):
@@ -25,7 +44,7 @@ def _episodes(n=40, length=20, seed=0):
             states.append(s.copy())
             actions.append(a)
             s = s + a
-        eps.append(fm.Episode(np.array(states), np.full((length, 1), goal), np.array(actions)))
+        eps.append(Episode(np.array(states), np.full((length, 1), goal), np.array(actions)))
     return eps
 
 
@@ -37,7 +56,7 @@ def _obs(b=4):
 
 
 def test_protocol_and_shapes():
-    policy = fm.make_policy(_episodes(4), ActionSpace.delta(2), TINY)
+    policy = make_policy(_episodes(4), ActionSpace.delta(2), TINY)
     assert isinstance(policy, ChunkPolicy) and policy.supports_rtc and policy.horizon == 8
     chunk = policy.infer(_obs())
     assert chunk.shape == (4, 8, 2) and chunk.dtype == np.float64 and np.isfinite(chunk).all()
@@ -79,7 +98,7 @@ def test_training_learns_the_demonstrated_chunks(tmp_path):
 
 def test_rtc_guidance_inpaints_the_frozen_prefix():
     torch.manual_seed(0)
-    policy = fm.make_policy(_episodes(4), ActionSpace.delta(2), TINY)  # untrained: far off
+    policy = make_policy(_episodes(4), ActionSpace.delta(2), TINY)  # untrained: far off
     prev = np.full((8, 8, 2), 0.7)
     guide = RTCGuidance(prev_actions=prev, num_valid=8, delay=3, execution_horizon=2)
     free = policy.infer(_obs(8))
@@ -136,7 +155,7 @@ def test_make_policy_floors_the_std_at_1e3():
     eps = _episodes(3)
     for e in eps:
         e.env_state[:] = 0.25  # a constant feature: std 0 -> floored
-    policy = fm.make_policy(eps, ActionSpace.delta(2), TINY)
+    policy = make_policy(eps, ActionSpace.delta(2), TINY)
     obs = np.concatenate([np.concatenate([e.state, e.env_state], 1) for e in eps])
     expected = torch.as_tensor(np.maximum(obs.std(0), 1e-3), dtype=torch.float32)
     assert torch.equal(policy.obs_std, expected) and policy.obs_std[-1].item() == pytest.approx(

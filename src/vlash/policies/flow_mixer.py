@@ -17,7 +17,7 @@ observation, `vlash.data.offsets`); checkpoints are `vlash.policies.pretrained`'
 from __future__ import annotations
 
 import contextlib
-from collections.abc import Iterator, Sequence
+from collections.abc import Iterator
 from dataclasses import dataclass
 from typing import Literal
 
@@ -258,29 +258,3 @@ class FlowMixerPolicy(nn.Module):
         a = norm.normalize(_features.ACTION, actions)
         out = _flow.flow_matching_loss(velocity, a, generator=self.generator, action_is_pad=is_pad)
         return out.loss
-
-
-@dataclass(frozen=True)
-class Episode:
-    """One in-memory demonstration: state [T, S], env_state [T, E], action [T, A]."""
-
-    state: np.ndarray
-    env_state: np.ndarray
-    action: np.ndarray
-
-
-def make_policy(
-    episodes: Sequence[Episode],
-    action_space: ActionSpace,
-    cfg: FlowMixerConfig | None = None,
-    seed: int = 0,
-) -> FlowMixerPolicy:
-    """A fresh policy sized and normalized for `episodes` (training: `vlash.training`)."""
-    ep = episodes[0]
-    cfg = cfg or FlowMixerConfig(
-        state_dim=ep.state.shape[1], env_dim=ep.env_state.shape[1], action_dim=ep.action.shape[1]
-    )
-    obs = np.concatenate([np.concatenate([e.state, e.env_state], 1) for e in episodes])
-    acts = np.concatenate([e.action for e in episodes])
-    torch.manual_seed(seed)
-    return FlowMixerPolicy(cfg, action_space, fit_normalizer(obs, acts), seed=seed)
