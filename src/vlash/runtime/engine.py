@@ -31,6 +31,7 @@ from vlash.runtime.errors import (
     InferenceError,
     InferenceTimeoutError,
     ObservationError,
+    RuntimeFault,
 )
 from vlash.runtime.interfaces import (
     Clock,
@@ -75,10 +76,17 @@ class EngineConfig:
     """Offsets the policy was fine-tuned with (VLASH): the roll-forward uses the smallest one
     covering the delay estimate. None: roll forward exactly the delay estimate."""
     latency_window: int = 8
-    """Wall clock: the delay estimate is the max delay (in ticks) of the last N inferences."""
+    """Wall clock: the delay estimate is taken over the delays (in ticks) of the last N inferences."""
+    latency_percentile: float = 100.0
+    """Wall clock: which percentile of that window is the estimate (100: the max)."""
+    latency_warmup: int = 0
+    """Wall clock: the first N measured delays are left out of the window (warm-up calls)."""
     initial_delay_steps: int = 1
     """Wall clock: the delay estimate before any inference has been measured."""
     inference_timeout_s: float = 30.0
+    inference_retries: int = 0
+    """A policy that raises is retried (a new inference on the next observation) up to N
+    consecutive times, the robot holding meanwhile; then the run stops with InferenceError."""
     record_states: bool = True
 
     def __post_init__(self) -> None:
@@ -98,6 +106,12 @@ class EngineConfig:
             )
         if self.latency_window < 1:
             raise ValueError("latency_window must be >= 1")
+        if not 0.0 <= self.latency_percentile <= 100.0:
+            raise ValueError(
+                f"latency_percentile must be in [0, 100], got {self.latency_percentile}"
+            )
+        if self.latency_warmup < 0 or self.inference_retries < 0:
+            raise ValueError("latency_warmup and inference_retries must be >= 0")
 
 
 @dataclass
@@ -121,6 +135,10 @@ class _Run:
     measured: deque[int] = field(default_factory=deque)
     next_id: int = 0
     executed_any: bool = False
+    landed: int = 0
+    """Inferences landed so far (the first `latency_warmup` are not measured)."""
+    failures: int = 0
+    """Consecutive inferences that raised (reset by a successful one)."""
 
 
 class Engine:
@@ -133,9 +151,17 @@ class Engine:
         config: EngineConfig,
         clock: Clock,
         estimator: StateEstimator | None = None,
+        *,
+        owns_worker: bool = True,
     ):
+        """owns_worker: `run` closes the worker when it ends. False: the caller reuses the
+        worker across runs (and closes it); `run` then waits for its in-flight inference so
+        the next run starts on an idle worker."""
         self.robot = robot
         self.worker = worker
+        self.owns_worker = owns_worker
+        self.timeline: Timeline | None = None
+        """The timeline of the current (or last) run, also when `run` raised."""
         self.config = config
         self.clock = clock
         spec = worker.spec
@@ -178,16 +204,20 @@ class Engine:
         self.estimator = estimator or ActionRollForward(space)
 
     # ---------------------------------------------------------------------------------
-    def _delay_estimate(self, measured: deque[int]) -> tuple[int, str | None]:
-        """(Δ to plan with, a report when Δ exceeds the trained offsets, else None)."""
+    def _delay_estimate(self, measured: deque[int]) -> tuple[int, int | None, str | None]:
+        """(Δ to plan with, the trained offset chosen for it (VLASH with trained offsets,
+        else None), a report when Δ exceeds the trained offsets, else None)."""
+        cfg = self.config
         if self.sim_delay is not None:
             delay = self.sim_delay
+        elif measured:
+            delay = int(np.percentile(list(measured), cfg.latency_percentile, method="higher"))
         else:
-            delay = max(measured) if measured else self.config.initial_delay_steps
-        if self.config.mode == "vlash" and self.config.trained_offsets is not None:
-            choice = select_offset_steps(delay, self.config.trained_offsets)
-            return choice.offset, (None if choice.in_range else choice.report())
-        return delay, None
+            delay = cfg.initial_delay_steps
+        if cfg.mode == "vlash" and cfg.trained_offsets is not None:
+            choice = select_offset_steps(delay, cfg.trained_offsets)
+            return choice.offset, choice.offset, (None if choice.in_range else choice.report())
+        return delay, None, None
 
     def _validate_state(self, obs: dict, tick: int) -> np.ndarray:
         if features.STATE not in obs:
@@ -249,6 +279,7 @@ class Engine:
             ),
             measured=deque(maxlen=cfg.latency_window),
         )
+        self.timeline = run.timeline
         self.robot.reset(seed=seed)
         self.clock.start()
         try:
@@ -268,9 +299,27 @@ class Engine:
                     break
         finally:
             self.clock.stop()
-            self.worker.close()
+            if self.owns_worker:
+                self.worker.close()
+            else:
+                self._drain(run)
         run.timeline.overruns = self.clock.overruns
         return run.timeline
+
+    def _drain(self, run: _Run) -> None:
+        """Wait (up to the inference timeout) for the inference still in flight, so a reused
+        worker starts the next run idle; its result is discarded."""
+        if run.in_flight is None:
+            return
+        deadline = time.perf_counter() + self.config.inference_timeout_s
+        try:
+            while time.perf_counter() < deadline:
+                if any(r.request_id == run.in_flight.request_id for r in self.worker.poll(2**62)):
+                    return
+                time.sleep(0.001)
+        except RuntimeFault:
+            return  # a dead worker has nothing left in flight
+        log.warning("inference %d still running when the run ended", run.in_flight.request_id)
 
     def _land(self, run: _Run, tick: int) -> None:
         """Validate and place every finished inference."""
@@ -282,8 +331,25 @@ class Engine:
             rec.end_tick = tick
             rec.compute_s = res.compute_s
             rec.latency_s = time.perf_counter() - flight.submitted_s
-            run.measured.append(tick - flight.tick)
+            run.landed += 1
+            if run.landed > self.config.latency_warmup:
+                run.measured.append(tick - flight.tick)
             run.in_flight = None
+            if res.error is not None and run.failures < self.config.inference_retries:
+                run.failures += 1
+                rec.status = "failed"
+                run.timeline.failed_inferences += 1
+                run.last_start = None  # retry at once, on the next observation
+                log.warning(
+                    "inference %d failed (retry %d of %d):\n%s",
+                    res.request_id,
+                    run.failures,
+                    self.config.inference_retries,
+                    res.error,
+                )
+                continue
+            if res.error is None:
+                run.failures = 0
             try:
                 chunk = self._validate_chunk(res)
             except ChunkError:
@@ -310,7 +376,7 @@ class Engine:
         self, run: _Run, tick: int, t_now: float, state: np.ndarray, obs: dict
     ) -> None:
         """Start the next inference if the mode says so."""
-        delay, offset_report = self._delay_estimate(run.measured)
+        delay, offset, offset_report = self._delay_estimate(run.measured)
         view = SchedulerView(
             tick=tick,
             schedule=run.schedule,
@@ -333,9 +399,15 @@ class Engine:
             pending=cond.pending,
             delay_estimate=delay,
             offset_report=offset_report,
+            offset=offset,
         )
         if offset_report and not any(r.offset_report for r in run.timeline.inferences):
             log.warning("inference %d: %s", run.next_id, offset_report)
+        previous = run.timeline.inferences[-1].offset if run.timeline.inferences else None
+        if offset is not None and offset != previous:
+            log.info(
+                "inference %d: trained offset %d chosen for the delay estimate", run.next_id, offset
+            )
         run.timeline.inferences.append(rec)
         run.in_flight = _InFlight(run.next_id, tick, time.perf_counter(), cond.handover_tick, rec)
         self.worker.submit(InferenceRequest(run.next_id, tick, policy_obs, cond.rtc))

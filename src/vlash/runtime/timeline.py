@@ -15,7 +15,7 @@ import numpy as np
 StallReason = Literal["", "warmup", "sync_wait", "starved"]
 """Why no chunk action ran at a tick ("" = an action ran): before the first chunk, the
 sync mode waiting by design, or no chunk covering the tick."""
-InferenceStatus = Literal["in_flight", "ok", "dropped"]
+InferenceStatus = Literal["in_flight", "ok", "dropped", "failed"]
 
 
 @dataclass
@@ -32,6 +32,8 @@ class InferenceRecord:
     delay_estimate: int
     offset_report: str | None = None
     """Set when the delay exceeded every trained offset (the policy runs out of range)."""
+    offset: int | None = None
+    """VLASH with trained offsets: the trained offset chosen for the delay estimate."""
     end_tick: int | None = None
     compute_s: float | None = None
     """Time inside policy.infer."""
@@ -62,6 +64,8 @@ class Timeline:
     events: list[int] = field(default_factory=list)
     stopped: str | None = None
     dropped_chunks: int = 0
+    failed_inferences: int = 0
+    """Inferences whose policy call raised and that were retried (EngineConfig.inference_retries)."""
     overruns: int = 0
 
     def record_tick(
@@ -179,6 +183,7 @@ class Timeline:
             "reaction_ticks": react,
             "reaction_ms_mean": _mean([r * self.period_s * 1e3 for r in react]),
             "dropped_chunks": self.dropped_chunks,
+            "failed_inferences": self.failed_inferences,
             "offset_out_of_range": sum(1 for r in self.inferences if r.offset_report),
             "overruns": self.overruns,
             "stopped": self.stopped,
