@@ -6,7 +6,9 @@ vlash bench engine [--json FILE]      runtime overhead and control jitter
 vlash bench finetune [--json FILE]    shared-observation training speed-up
 vlash bench delays [--json FILE]      success vs delay on the dynamic tasks
 vlash bench gpu [--json FILE]         full-size pi0.5 / SmolVLA latency and fine-tuning (GPU)
+vlash bench reaction [--quick] [--json FILE]  reaction latency per mode, measured (wall clock)
 vlash train CONFIG.yaml [--a.b=c ...] fine-tune with offsets
+vlash run --robot.type=... --policy.path=... [--a.b=c ...]  deploy on a LeRobot robot
 """
 
 from __future__ import annotations
@@ -19,6 +21,7 @@ BENCHES = {
     "finetune": "vlash.bench.finetune",
     "delays": "vlash.bench.delays",
     "gpu": "vlash.bench.gpu",
+    "reaction": "vlash.bench.reaction",
 }
 
 
@@ -57,7 +60,13 @@ def _train(argv: list[str]) -> int:
     return int(train_cli.main(argv) or 0)
 
 
-COMMANDS = {"demo": _demo, "bench": _bench, "train": _train}
+def _run(argv: list[str]) -> int:
+    from vlash.deploy import run as deploy_run
+
+    return deploy_run.main(argv)
+
+
+COMMANDS = {"demo": _demo, "bench": _bench, "train": _train, "run": _run}
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -93,11 +93,30 @@ class LeRobotRobot:
     State: the float-valued observation features, in order (e.g. "shoulder_pan.pos", ...).
     Cameras: the (H, W, C)-shaped observation features, under observation.images.<name>.
     Actions: the action features in order; absolute joint targets by default, and each
-    action feature drives the observation feature of the same name.
+    action feature drives the observation feature of the same name. A delta dimension is
+    sent as an absolute target (the last observed state of the dimension it drives plus the
+    delta): LeRobot robots take position targets.
+
+    rename_map: observation keys as produced here -> the keys the policy reads (LeRobot's
+    ``--rename_map``, e.g. ``{"observation.images.top": "observation.images.camera1"}``).
+    max_frame_reuse: None: a missing camera frame raises. n >= 0: a missing frame (key
+    absent or None) or a stale one (the very array object of the previous read, what a
+    camera thread without a new frame hands back) is replaced by the last good frame for up
+    to n consecutive reads (`reused_frames`); past that the last frame is still returned,
+    `cameras_ok` is False and `frames_out` counts the reads, so the caller can hold. A read
+    that raises TimeoutError (how LeRobot's cameras report a missing or too old frame, which
+    fails the whole `get_observation`) counts as a miss of every camera, and the state of the
+    previous read is reused with the frames.
     """
 
     def __init__(
-        self, robot: Any, *, task: str | None = None, action_space: ActionSpace | None = None
+        self,
+        robot: Any,
+        *,
+        task: str | None = None,
+        action_space: ActionSpace | None = None,
+        rename_map: Mapping[str, str] | None = None,
+        max_frame_reuse: int | None = None,
     ):
         self.robot = robot
         obs_ft = dict(robot.observation_features)
@@ -109,21 +128,47 @@ class LeRobotRobot:
                 "the LeRobot robot exposes no float observation features (robot state)"
             )
         if action_space is None:
-            src = tuple(
-                self.action_keys.index(k) if k in self.action_keys else None
-                for k in self.state_keys
-            )
-            action_space = ActionSpace(
-                kinds=tuple("absolute" for _ in self.action_keys),
-                state_dim=len(self.state_keys),
-                state_source=src,
-            )
+            action_space = self.default_action_space(self.state_keys, self.action_keys)
         if action_space.action_dim != len(self.action_keys):
             raise ValueError(
                 f"action space has {action_space.action_dim} dims, robot has {len(self.action_keys)} action features"
             )
+        driven = {src: j for j, src in enumerate(action_space.state_source) if src is not None}
+        undriven = [
+            self.action_keys[i]
+            for i, kind in enumerate(action_space.kinds)
+            if kind == "delta" and i not in driven
+        ]
+        if undriven:
+            raise ValueError(
+                f"delta action dims {undriven} drive no state dim: they cannot be sent as "
+                "absolute targets to a LeRobot robot"
+            )
+        self._driven = driven
         self._space = action_space
         self.task = task
+        self.rename_map = dict(rename_map or {})
+        if max_frame_reuse is not None and max_frame_reuse < 0:
+            raise ValueError(f"max_frame_reuse must be >= 0 or None, got {max_frame_reuse}")
+        self.max_frame_reuse = max_frame_reuse
+        self._last_frames: dict[str, Any] = {}
+        self._last_raw: dict[str, Any] = {}
+        self._misses = dict.fromkeys(self.camera_keys, 0)
+        self._last_state: np.ndarray | None = None
+        self.reused_frames = 0
+        """Reads at which a missing / stale frame was replaced by the last good one."""
+        self.frames_out = 0
+        """Reads at which a camera had been out for longer than `max_frame_reuse` reads."""
+
+    @staticmethod
+    def default_action_space(state_keys: list[str], action_keys: list[str]) -> ActionSpace:
+        """Absolute targets; each action feature drives the state feature of the same name."""
+        src = tuple(action_keys.index(k) if k in action_keys else None for k in state_keys)
+        return ActionSpace(
+            kinds=tuple("absolute" for _ in action_keys),
+            state_dim=len(state_keys),
+            state_source=src,
+        )
 
     @property
     def num_envs(self) -> int:
@@ -133,24 +178,68 @@ class LeRobotRobot:
     def action_space(self) -> ActionSpace:
         return self._space
 
+    @property
+    def cameras_ok(self) -> bool:
+        """False while a camera has been out for longer than `max_frame_reuse` reads."""
+        limit = self.max_frame_reuse
+        return limit is None or all(n <= limit for n in self._misses.values())
+
     def reset(self, seed: int | None = None) -> None:
         if not self.robot.is_connected:
             self.robot.connect()
 
-    def get_observation(self) -> dict[str, Any]:
-        raw = self.robot.get_observation()
-        missing = [k for k in self.state_keys + self.camera_keys if k not in raw]
+    def _frame(self, key: str, raw: Mapping[str, Any]) -> Any:
+        frame = raw.get(key)
+        bad = frame is None or (frame is self._last_raw.get(key))
+        if frame is not None:
+            self._last_raw[key] = frame
+        if not bad:
+            self._misses[key] = 0
+            self._last_frames[key] = frame
+            return frame
+        if self.max_frame_reuse is None or key not in self._last_frames:
+            what = "no" if frame is None else "a stale"
+            raise KeyError(f"robot observation has {what} frame for camera {key!r}")
+        self._misses[key] += 1
+        if self._misses[key] <= self.max_frame_reuse:
+            self.reused_frames += 1
+        return self._last_frames[key]
+
+    def _read(self) -> tuple[Mapping[str, Any], np.ndarray]:
+        try:
+            raw = self.robot.get_observation()
+        except TimeoutError:
+            if self.max_frame_reuse is None or self._last_state is None:
+                raise
+            return {}, self._last_state  # every camera misses; the last state is kept
+        missing = [k for k in self.state_keys if k not in raw]
         if missing:
             raise KeyError(f"robot observation is missing {missing}")
-        out: dict[str, Any] = {
-            features.STATE: np.array([[float(raw[k]) for k in self.state_keys]]),
-        }
+        return raw, np.array([[float(raw[k]) for k in self.state_keys]])
+
+    def get_observation(self) -> dict[str, Any]:
+        raw, state = self._read()
+        self._last_state = state
+        out: dict[str, Any] = {features.STATE: state}
         for k in self.camera_keys:
-            out[features.IMAGES_PREFIX + k] = np.asarray(raw[k])[None]
+            out[features.IMAGES_PREFIX + k] = np.asarray(self._frame(k, raw))[None]
+        if not self.cameras_ok:
+            self.frames_out += 1
         if self.task is not None:
             out[features.TASK] = [self.task]
+        if self.rename_map:
+            out = {self.rename_map.get(k, k): v for k, v in out.items()}
         return out
 
+    def targets(self, action: np.ndarray) -> dict[str, float]:
+        """The action feature dict sent for `action` [1, A] (delta dims made absolute)."""
+        a = np.array(action, dtype=np.float64)[0]
+        if self._driven and self._space.delta_mask.any():
+            if self._last_state is None:
+                raise RuntimeError("a delta action before any observation was read")
+            for i in np.flatnonzero(self._space.delta_mask):
+                a[i] += self._last_state[0, self._driven[int(i)]]
+        return {k: float(v) for k, v in zip(self.action_keys, a, strict=True)}
+
     def send_action(self, action: np.ndarray) -> None:
-        a = np.asarray(action, dtype=np.float64)[0]
-        self.robot.send_action({k: float(v) for k, v in zip(self.action_keys, a, strict=True)})
+        self.robot.send_action(self.targets(action))

@@ -1,0 +1,145 @@
+"""The `vlash run` configuration: draccus, so YAML files and ``--a.b=c`` flags both work.
+
+``--robot.type=so101_follower --robot.port=...`` goes through LeRobot's own `RobotConfig`
+registry (every LeRobot robot, third-party ``lerobot_robot_*`` plugins, and ``vlash_sim``).
+"""
+
+from __future__ import annotations
+
+import importlib
+import logging
+import math
+from dataclasses import dataclass, field
+from typing import Literal, get_args
+
+from lerobot.robots.config import RobotConfig
+
+import vlash.sim.config_lerobot_robot  # noqa: F401  (registers --robot.type=vlash_sim)
+from vlash.runtime.modes import MODES, ModeName
+
+log = logging.getLogger(__name__)
+
+WorkerKind = Literal["thread", "process"]
+
+LEROBOT_DEVICE_MODULES = (
+    "lerobot.cameras.opencv",
+    "lerobot.cameras.realsense",
+    "lerobot.cameras.zmq",
+    "lerobot.robots.bi_openarm_follower",
+    "lerobot.robots.bi_rebot_b601_follower",
+    "lerobot.robots.bi_so_follower",
+    "lerobot.robots.earthrover_mini_plus",
+    "lerobot.robots.hope_jr",
+    "lerobot.robots.koch_follower",
+    "lerobot.robots.lekiwi",
+    "lerobot.robots.omx_follower",
+    "lerobot.robots.openarm_follower",
+    "lerobot.robots.reachy2",
+    "lerobot.robots.rebot_b601_follower",
+    "lerobot.robots.so_follower",
+    "lerobot.robots.unitree_g1",
+)
+"""The modules whose import registers LeRobot's robot and camera configs (the list
+``lerobot-rollout`` imports), so ``--robot.type`` / ``--robot.cameras`` know them."""
+
+
+def register_lerobot_devices() -> None:
+    """Register LeRobot's robots and cameras and the installed ``lerobot_robot_*`` /
+    ``lerobot_camera_*`` plugins in LeRobot's registries (before parsing a RunConfig)."""
+    from lerobot.utils.import_utils import register_third_party_plugins
+
+    for name in LEROBOT_DEVICE_MODULES:
+        try:
+            importlib.import_module(name)
+        except Exception as e:  # a robot whose optional SDK is broken must not block others
+            log.debug("could not import %s: %s", name, e)
+    register_third_party_plugins()
+
+
+@dataclass
+class PolicyConfig:
+    path: str = ""
+    """A `vlash train` output / step / pretrained_model dir, a vlash flow checkpoint, or a
+    LeRobot pretrained dir (or hub id) without vlash.json."""
+    device: str = "cpu"
+    num_steps: int | None = None
+    """Flow-matching steps per inference (vlash policies; None: the checkpoint's)."""
+    num_threads: int | None = None
+    """torch intra-op threads where inference runs. None: on CPU all cores but one (the
+    control loop's: oversubscribed cores slow a tiny model ~10x); on GPU torch's default."""
+
+
+@dataclass
+class FaultConfig:
+    max_frame_reuse: int = 3
+    """A missing / stale camera frame is replaced by the last one for this many consecutive
+    ticks; past that the robot holds until frames come back."""
+    inference_retries: int = 2
+    """A policy call that raises is retried this many consecutive times (holding
+    meanwhile); then the robot holds and the run stops."""
+    inference_timeout_s: float = 30.0
+    """An inference still running after this long stops the run (hold, disconnect)."""
+
+    def __post_init__(self) -> None:
+        if self.max_frame_reuse < 0 or self.inference_retries < 0:
+            raise ValueError("faults.max_frame_reuse and faults.inference_retries must be >= 0")
+        if not self.inference_timeout_s > 0:
+            raise ValueError("faults.inference_timeout_s must be > 0")
+
+
+@dataclass
+class RunConfig:
+    robot: RobotConfig | None = None
+    policy: PolicyConfig = field(default_factory=PolicyConfig)
+    task: str = ""
+    """The instruction handed to the policy (needed by VLAs)."""
+    fps: float | None = None
+    """Control rate; default: the robot config's `fps` if it has one, else 30."""
+    mode: ModeName = "vlash"
+    execution_horizon: int = 8
+    """K: actions executed from each chunk (macro-actions when quantizing)."""
+    quantize: float = 1.0
+    """q >= 1: merge q actions into one macro-action (VLASH's action quantization)."""
+    duration: float = 0.0
+    """Seconds to run; 0: until stopped (Ctrl-C)."""
+    rename_map: dict[str, str] = field(default_factory=dict)
+    """Robot observation key -> policy key, as LeRobot's, e.g.
+    '{"observation.images.front": "observation.images.camera1"}'."""
+    display_data: bool = False
+    """Stream observations and actions to rerun (pip install 'vlash[rerun]')."""
+    dry_run: bool = False
+    """Read the robot and run the policy, log what would be sent, send nothing."""
+    return_to_initial_position: bool = False
+    """At the end, after the hold, move back to the joint positions read at start-up."""
+    return_duration_s: float = 3.0
+    worker: WorkerKind = "thread"
+    """Where inference runs: a thread (the model loads once, in this process) or a child
+    process (CPU inference that would otherwise contend for the GIL)."""
+    latency_window: int = 16
+    latency_percentile: float = 90.0
+    """The delay estimate: this percentile of the last `latency_window` measured delays."""
+    latency_warmup: int = 1
+    """Measured inferences left out of the estimate (the first calls include warm-up)."""
+    faults: FaultConfig = field(default_factory=FaultConfig)
+    seed: int | None = None
+    json: str | None = None
+    """Write the run report (metrics, per-inference delay estimates and offsets) here."""
+
+    def __post_init__(self) -> None:
+        if self.mode not in MODES:
+            raise ValueError(f"unknown mode {self.mode!r}; valid: {list(MODES)}")
+        if self.worker not in get_args(WorkerKind):
+            raise ValueError(f"unknown worker {self.worker!r}; valid: {list(get_args(WorkerKind))}")
+        if self.fps is not None and not (self.fps > 0 and math.isfinite(self.fps)):
+            raise ValueError(f"fps must be > 0, got {self.fps}")
+        if self.duration < 0:
+            raise ValueError(f"duration must be >= 0, got {self.duration}")
+        if self.quantize < 1:
+            raise ValueError(f"quantize must be >= 1, got {self.quantize}")
+        if self.execution_horizon < 1:
+            raise ValueError(f"execution_horizon must be >= 1, got {self.execution_horizon}")
+
+    def control_fps(self) -> float:
+        if self.fps is not None:
+            return float(self.fps)
+        return float(getattr(self.robot, "fps", None) or 30.0)

@@ -1,0 +1,46 @@
+"""The config of the simulated LeRobot robot, registered in LeRobot's robot registry as
+``vlash_sim`` (``--robot.type=vlash_sim``).
+
+It lives in its own ``config_*`` module, as LeRobot's plugins do, so that LeRobot's
+``make_robot_from_config`` finds the robot class ``VlashSimRobot`` in
+`vlash.sim.lerobot_robot` by its naming convention (config class name minus ``Config``).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+from lerobot.robots.config import RobotConfig
+
+JOINTS: tuple[str, ...] = ("shoulder", "elbow")
+"""The simulated arm's joints: features ``shoulder.pos`` and ``elbow.pos``."""
+
+
+@RobotConfig.register_subclass("vlash_sim")
+@dataclass(kw_only=True)
+class VlashSimRobotConfig(RobotConfig):
+    """A two-joint arm of one `vlash.sim.tasks` task, with a rendered camera."""
+
+    task: str = "reach_jump"
+    """The `vlash.sim.tasks` world the arm is in (goalie, catch, whack_a_mole, reach_jump, balance)."""
+    camera: str = "top"
+    """Camera name: the observation feature ``<camera>`` of shape (image_size, image_size, 3)."""
+    image_size: int = 96
+    fps: float = 20.0
+    """The simulated rate: each `send_action` advances the world by 1 / fps seconds."""
+    disturbance: float = 1.0
+    """The task's random disturbances (kicks, jumps), 0 for none."""
+    seed: int = 0
+    drop_frames_every: int = 0
+    """Fault knob: every N-th observation (from the N-th on) has no camera frame; 0: never."""
+    drop_frames_for: int = 1
+    """Fault knob: how many consecutive observations miss their frame each time."""
+
+    def __post_init__(self) -> None:
+        super().__post_init__()
+        if not 16 <= self.image_size <= 512:
+            raise ValueError(f"image_size must be in [16, 512], got {self.image_size}")
+        if not self.fps > 0:
+            raise ValueError(f"fps must be > 0, got {self.fps}")
+        if self.drop_frames_every < 0 or self.drop_frames_for < 1:
+            raise ValueError("drop_frames_every must be >= 0 and drop_frames_for >= 1")

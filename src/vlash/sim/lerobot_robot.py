@@ -1,0 +1,138 @@
+"""A simulated LeRobot robot: a real `lerobot.robots.Robot` built on the project's own tasks.
+
+``--robot.type=vlash_sim`` gives `vlash run` (and any LeRobot tool that takes a
+`RobotConfig`) a robot with no hardware: the two-joint arm of one `vlash.sim.tasks` task,
+commanded with absolute joint targets (``shoulder.pos``, ``elbow.pos``, as LeRobot arms
+are), observed through its joint positions and a rendered camera in which the arm and the
+task's objects are drawn. Each `send_action` advances the world one control period, so a
+run in which nothing is sent (a dry run) leaves the arm where it is.
+
+Fault knobs (for tests of the deploy path): ``drop_frames_every`` / ``drop_frames_for``
+make some observations miss their camera frame, as a USB camera that times out does.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from typing import Any
+
+import numpy as np
+from lerobot.robots.robot import Robot
+from lerobot.utils.errors import DeviceAlreadyConnectedError, DeviceNotConnectedError
+
+from vlash.sim import tasks as _tasks
+from vlash.sim.config_lerobot_robot import JOINTS, VlashSimRobotConfig
+
+EPISODE_STEPS = 10**9
+"""A robot has no episodes: the task's world runs until the robot is disconnected."""
+
+
+class VlashSimRobot(Robot):
+    """The arm of a `vlash.sim.tasks` task as a LeRobot robot (one environment)."""
+
+    config_class = VlashSimRobotConfig
+    name = "vlash_sim"
+
+    def __init__(self, config: VlashSimRobotConfig):
+        super().__init__(config)
+        self.config: VlashSimRobotConfig = config
+        _tasks.task_classes(config.task)  # an unknown task: a clear error now, not at connect
+        self._task: _tasks.ArmTask | None = None
+        self.reads = 0
+        """Observations read since connect."""
+        self.dropped_frames = 0
+        self.sent: list[dict[str, float]] = []
+        """Every action received since connect (for tests and dry-run checks)."""
+        self.connects = 0
+        self.disconnects = 0
+
+    # ---- features -----------------------------------------------------------------------
+    @property
+    def _motors(self) -> list[str]:
+        return [f"{j}.pos" for j in JOINTS]
+
+    @property
+    def observation_features(self) -> dict:
+        size = self.config.image_size
+        return {**dict.fromkeys(self._motors, float), self.config.camera: (size, size, 3)}
+
+    @property
+    def action_features(self) -> dict:
+        return dict.fromkeys(self._motors, float)
+
+    # ---- connection ---------------------------------------------------------------------
+    @property
+    def is_connected(self) -> bool:
+        return self._task is not None
+
+    @property
+    def is_calibrated(self) -> bool:
+        return True
+
+    def connect(self, calibrate: bool = True) -> None:
+        if self.is_connected:
+            raise DeviceAlreadyConnectedError(f"{self} already connected")
+        cfg = self.config
+        task_cls, _ = _tasks.task_classes(cfg.task)
+        task_cfg = dataclasses.replace(
+            task_cls.config_cls(),
+            dt=1.0 / cfg.fps,
+            episode_steps=EPISODE_STEPS,
+            render=True,
+            image_size=cfg.image_size,
+        )
+        self._task = _tasks.make_task(
+            cfg.task, 1, "absolute", cfg.seed, disturbance=cfg.disturbance, config=task_cfg
+        )
+        self.reads = self.dropped_frames = 0
+        self.sent = []
+        self.connects += 1
+
+    def calibrate(self) -> None:
+        pass
+
+    def configure(self) -> None:
+        pass
+
+    def disconnect(self) -> None:
+        if not self.is_connected:
+            raise DeviceNotConnectedError(f"{self} is not connected")
+        self._task = None
+        self.disconnects += 1
+
+    # ---- I/O ----------------------------------------------------------------------------
+    def _connected_task(self) -> _tasks.ArmTask:
+        if self._task is None:
+            raise DeviceNotConnectedError(f"{self} is not connected")
+        return self._task
+
+    def _frame_dropped(self) -> bool:
+        every, length = self.config.drop_frames_every, self.config.drop_frames_for
+        return every > 0 and self.reads >= every and (self.reads - every) % every < length
+
+    def get_observation(self) -> dict[str, Any]:
+        task = self._connected_task()
+        self.reads += 1
+        obs: dict[str, Any] = {m: float(q) for m, q in zip(self._motors, task.q[0], strict=True)}
+        if self._frame_dropped():
+            self.dropped_frames += 1
+        else:
+            obs[self.config.camera] = task.render()[0]
+        return obs
+
+    def send_action(self, action: dict[str, Any]) -> dict[str, Any]:
+        task = self._connected_task()
+        missing = [m for m in self._motors if m not in action]
+        if missing:
+            raise ValueError(f"action is missing {missing}; expected {self._motors}")
+        target = np.array([[float(action[m]) for m in self._motors]])
+        task.send_action(target)
+        sent = {m: float(v) for m, v in zip(self._motors, target[0], strict=True)}
+        self.sent.append(sent)
+        return sent
+
+    @property
+    def instruction(self) -> str:
+        """The task's instruction (e.g. for ``--task`` when a policy needs one)."""
+        task_cls, _ = _tasks.task_classes(self.config.task)
+        return task_cls.instruction
