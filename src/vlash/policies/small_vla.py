@@ -11,6 +11,7 @@ prefix once, caches its keys/values, and integrates the flow with Euler steps.
 
 from __future__ import annotations
 
+import time
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
 from typing import Any, Literal
@@ -347,6 +348,15 @@ class SmallVLAPolicy:
 
     def infer(self, observation: Observation, rtc: RTCGuidance | None = None) -> np.ndarray:
         """Chunks [B, H, A]; with `rtc`, RTC guided sampling (real VJP) toward the frozen prefix."""
+        return self.infer_staged(observation, rtc)[0]
+
+    def infer_staged(
+        self, observation: Observation, rtc: RTCGuidance | None = None
+    ) -> tuple[np.ndarray, Mapping[str, float]]:
+        """`infer`, and its stages' seconds (`StagedChunkPolicy`): preprocess (tokenize,
+        images, normalize, noise), inference (flow sampling), postprocess (unnormalize, copy
+        out)."""
+        t0 = time.perf_counter()
         c = self.model.config
         state = torch.as_tensor(
             np.asarray(observation[_features.STATE]), dtype=torch.float32, device=self.device
@@ -364,6 +374,7 @@ class SmallVLAPolicy:
             valid.to(self.device),
             self.normalizer.normalize(_features.STATE, state),
         )
+        t1 = time.perf_counter()
         if rtc is None:
             with torch.inference_mode():
                 a = self.model.sample(*inputs, noise, self.num_steps)
@@ -378,5 +389,8 @@ class SmallVLAPolicy:
             weights = torch.as_tensor(w, dtype=torch.float32, device=self.device)
             velocity = self.model.velocity_fn(*inputs)
             a = _rtc.guided_sample(velocity, noise, target, weights, self.num_steps or c.num_steps)
+        t2 = time.perf_counter()
         a = self.normalizer.unnormalize(_features.ACTION, a)
-        return a.cpu().numpy().astype(np.float64)
+        out = a.cpu().numpy().astype(np.float64)
+        t3 = time.perf_counter()
+        return out, {"preprocess": t1 - t0, "inference": t2 - t1, "postprocess": t3 - t2}

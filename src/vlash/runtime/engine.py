@@ -121,6 +121,8 @@ class _InFlight:
     submitted_s: float
     handover_tick: int | None
     record: InferenceRecord
+    captured_s: float = 0.0
+    """perf_counter() when the observation it was started from was returned."""
 
 
 @dataclass
@@ -135,6 +137,11 @@ class _Run:
     measured: deque[int] = field(default_factory=deque)
     next_id: int = 0
     executed_any: bool = False
+    captured_s: float = 0.0
+    """perf_counter() when this tick's observation was returned."""
+    awaiting_first: dict[int, tuple[InferenceRecord, float]] = field(default_factory=dict)
+    """Wall clock: landed chunk id -> (its record, perf_counter() when its call returned),
+    until its first action is sent."""
     landed: int = 0
     """Inferences landed so far (the first `latency_warmup` are not measured)."""
     failures: int = 0
@@ -288,7 +295,10 @@ class Engine:
                 if eventful is not None and pending_events and tick == pending_events[0]:
                     eventful.inject_event()
                     run.timeline.events.append(pending_events.pop(0))
+                t_obs = time.perf_counter()
                 obs = self.robot.get_observation()
+                run.captured_s = time.perf_counter()
+                run.timeline.capture_s.append(run.captured_s - t_obs)
                 state = self._validate_state(obs, tick)
                 self._land(run, tick)
                 self._check_timeout(run)
@@ -331,6 +341,8 @@ class Engine:
             rec.end_tick = tick
             rec.compute_s = res.compute_s
             rec.latency_s = time.perf_counter() - flight.submitted_s
+            rec.stages = dict(res.stages)
+            rec.dispatch_s = max(0.0, res.started_s - flight.captured_s)
             run.landed += 1
             if run.landed > self.config.latency_warmup:
                 run.measured.append(tick - flight.tick)
@@ -361,6 +373,8 @@ class Engine:
             start, end = self.mode.place(flight.tick, tick, flight.handover_tick)
             run.schedule.place(PlacedChunk(flight.request_id, chunk, start, end), tick)
             rec.status = "ok"
+            if self.clock.real_time:
+                run.awaiting_first[flight.request_id] = (rec, res.finished_s)
 
     def _check_timeout(self, run: _Run) -> None:
         if run.in_flight is None or not self.clock.real_time:
@@ -409,7 +423,10 @@ class Engine:
                 "inference %d: trained offset %d chosen for the delay estimate", run.next_id, offset
             )
         run.timeline.inferences.append(rec)
-        run.in_flight = _InFlight(run.next_id, tick, time.perf_counter(), cond.handover_tick, rec)
+        rec.capture_s = run.timeline.capture_s[-1] if run.timeline.capture_s else None
+        run.in_flight = _InFlight(
+            run.next_id, tick, time.perf_counter(), cond.handover_tick, rec, run.captured_s
+        )
         self.worker.submit(InferenceRequest(run.next_id, tick, policy_obs, cond.rtc))
         run.next_id += 1
         run.last_start = tick
@@ -423,6 +440,9 @@ class Engine:
             chunk, index = hit
             action = chunk.actions[:, index]
             run.executed_any = True
+            landed = run.awaiting_first.pop(chunk.chunk_id, None)
+            if landed is not None:
+                landed[0].to_first_action_s = time.perf_counter() - landed[1]
             tl.record_tick(tick, t_now, chunk.chunk_id, index, "", action, state)
         else:
             reason: StallReason

@@ -16,7 +16,7 @@ Policies, robots and workers live elsewhere (`vlash.policies`, `vlash.sim`,
 from __future__ import annotations
 
 from collections.abc import Mapping
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Any, Protocol, runtime_checkable
 
 import numpy as np
@@ -69,6 +69,18 @@ class ChunkPolicy(Protocol):
     def infer(self, observation: Observation, rtc: RTCGuidance | None = None) -> np.ndarray:
         """Return a chunk [B, H, A] for a batched observation."""
         ...
+
+
+@runtime_checkable
+class StagedChunkPolicy(Protocol):
+    """Optional capability of a ChunkPolicy: the same chunk as `infer`, and the seconds each
+    stage of the call took, in execution order (e.g. ``preprocess``, ``inference``,
+    ``postprocess``). Workers use it when present (`InferenceResult.stages`), for per-stage
+    latency breakdowns; a policy without it is timed as one call."""
+
+    def infer_staged(
+        self, observation: Observation, rtc: RTCGuidance | None = None
+    ) -> tuple[np.ndarray, Mapping[str, float]]: ...
 
 
 @dataclass(frozen=True)
@@ -145,6 +157,9 @@ class InferenceResult:
     started_s: float
     """perf_counter() when the policy call started (same clock in every process on Linux)."""
     finished_s: float
+    stages: Mapping[str, float] = field(default_factory=dict)
+    """Seconds per stage of the call, in order, when the policy is a `StagedChunkPolicy`
+    (empty otherwise)."""
 
     @property
     def compute_s(self) -> float:

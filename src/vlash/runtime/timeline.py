@@ -40,10 +40,38 @@ class InferenceRecord:
     latency_s: float | None = None
     """Submit -> landed in the control loop (includes transport and tick quantization)."""
     status: InferenceStatus = "in_flight"
+    capture_s: float | None = None
+    """Wall time robot.get_observation took at the start tick (the capture stage)."""
+    dispatch_s: float | None = None
+    """Observation returned -> policy call started: conditioning, queueing, transport."""
+    stages: dict[str, float] = field(default_factory=dict)
+    """Seconds per stage inside the policy call, in order, when the policy reports them
+    (`StagedChunkPolicy`); empty otherwise."""
+    to_first_action_s: float | None = None
+    """Wall clock: policy call returned -> its chunk's first action sent to the robot
+    (transport back, the wait for the next tick, any planned hand-over). None under the
+    simulated clock, where the release tick is fixed by the worker."""
 
     @property
     def delay_ticks(self) -> int | None:
         return None if self.end_tick is None else self.end_tick - self.start_tick
+
+    def stage_seconds(self) -> dict[str, float]:
+        """The inference's stages in order, seconds each: capture, dispatch, the policy's own
+        stages (or ``inference`` for the whole call), to_first_action; stages not measured
+        are left out."""
+        out: dict[str, float] = {}
+        if self.capture_s is not None:
+            out["capture"] = self.capture_s
+        if self.dispatch_s is not None:
+            out["dispatch"] = self.dispatch_s
+        if self.stages:
+            out.update(self.stages)
+        elif self.compute_s is not None:
+            out["inference"] = self.compute_s
+        if self.to_first_action_s is not None:
+            out["to_first_action"] = self.to_first_action_s
+        return out
 
 
 @dataclass
@@ -60,6 +88,8 @@ class Timeline:
     stall_reasons: list[StallReason] = field(default_factory=list)
     actions: list[np.ndarray | None] = field(default_factory=list)
     states: list[np.ndarray] = field(default_factory=list)
+    capture_s: list[float] = field(default_factory=list)
+    """Wall time robot.get_observation took at each tick."""
     inferences: list[InferenceRecord] = field(default_factory=list)
     events: list[int] = field(default_factory=list)
     stopped: str | None = None
@@ -140,19 +170,39 @@ class Timeline:
         dev = np.abs(np.diff(self.times_s) - self.period_s) * 1e3
         return float(np.percentile(dev, 50)), float(np.percentile(dev, 99))
 
-    def reaction_ticks(self) -> list[int]:
-        """Per injected event e: ticks from e until the first executed action of a chunk whose
-        observation was taken at or after e (the robot cannot react before that)."""
-        out = []
+    def first_executed_ticks(self) -> dict[int, int]:
+        """chunk id -> the tick its first action executed (chunks that never ran are absent)."""
         first_exec: dict[int, int] = {}
         for t, c in zip(self.ticks, self.chunk_ids, strict=True):
             if c >= 0 and c not in first_exec:
                 first_exec[c] = t
+        return first_exec
+
+    def reaction_tick(
+        self, event_tick: int, first_exec: dict[int, int] | None = None
+    ) -> int | None:
+        """The tick of the first executed action informed by an observation taken after an
+        event that became observable at `event_tick` (an event injected at tick e is applied
+        before that tick's observation): the earliest first action over every chunk whose
+        inference started at or after `event_tick`. None if no such chunk ran."""
+        first_exec = self.first_executed_ticks() if first_exec is None else first_exec
+        ticks = [
+            first_exec[r.request_id]
+            for r in self.inferences
+            if r.start_tick >= event_tick and r.request_id in first_exec
+        ]
+        return min(ticks) if ticks else None
+
+    def reaction_ticks(self) -> list[int]:
+        """Per injected event e: ticks from e until the first executed action of a chunk whose
+        observation was taken at or after e (the robot cannot react before that). Events the
+        run ended before reacting to are left out."""
+        first_exec = self.first_executed_ticks()
+        out = []
         for e in self.events:
-            for rec in self.inferences:
-                if rec.start_tick >= e and rec.request_id in first_exec:
-                    out.append(first_exec[rec.request_id] - e)
-                    break
+            t = self.reaction_tick(e, first_exec)
+            if t is not None:
+                out.append(t - e)
         return out
 
     def metrics(self) -> dict[str, Any]:

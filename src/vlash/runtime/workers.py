@@ -26,6 +26,7 @@ from vlash.runtime.interfaces import (
     InferenceRequest,
     InferenceResult,
     PolicySpec,
+    StagedChunkPolicy,
     Worker,
 )
 
@@ -34,8 +35,14 @@ PolicyFactory = Callable[[], ChunkPolicy]
 
 
 def _run_policy(policy: ChunkPolicy, req: InferenceRequest) -> InferenceResult:
+    """One policy call, timed; per-stage times too when the policy reports them."""
     t0 = time.perf_counter()
     try:
+        if isinstance(policy, StagedChunkPolicy):
+            out, stages = policy.infer_staged(req.observation, req.rtc)
+            chunk = np.asarray(out)
+            t1 = time.perf_counter()
+            return InferenceResult(req.request_id, chunk, None, t0, t1, dict(stages))
         chunk = np.asarray(policy.infer(req.observation, req.rtc))
         return InferenceResult(req.request_id, chunk, None, t0, time.perf_counter())
     except Exception:
