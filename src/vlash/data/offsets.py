@@ -134,10 +134,20 @@ def _bounds_from_lengths(lengths: Sequence[int]) -> tuple[np.ndarray, np.ndarray
     return ends - np.asarray(lengths, dtype=np.int64), ends
 
 
+QUANTILES = {"q01": 0.01, "q10": 0.10, "q50": 0.50, "q90": 0.90, "q99": 0.99}
+"""The quantiles LeRobot (0.6) stores per feature; its QUANTILES normalization reads q01/q99,
+QUANTILE10 reads q10/q90 (`lerobot.processor.normalize_processor`)."""
+STAT_KEYS = ("mean", "std", "min", "max", *QUANTILES)
+
+
 def column_stats(x: torch.Tensor) -> dict[str, np.ndarray]:
-    """mean/std/min/max of a [F, D] column (the statistics LeRobot stores)."""
+    """mean/std/min/max and the quantiles q01..q99 of a [F, D] column (the statistics LeRobot
+    stores, so every LeRobot normalization mode finds what it reads)."""
     a = x.double().numpy()
-    return {"mean": a.mean(0), "std": a.std(0), "min": a.min(0), "max": a.max(0)}
+    out = {"mean": a.mean(0), "std": a.std(0), "min": a.min(0), "max": a.max(0)}
+    for key, q in QUANTILES.items():
+        out[key] = np.quantile(a, q, axis=0)
+    return out
 
 
 class _ColumnSource:
@@ -271,15 +281,17 @@ class LeRobotSource(_ColumnSource):
         return torch.utils.data.default_collate([self.observation(int(r)) for r in rows])
 
     def stats(self) -> dict[str, dict[str, np.ndarray]]:
+        """The dataset's own statistics where it has them (LeRobot's, quantiles included);
+        a statistic it lacks (older datasets have no quantiles) is computed from the column."""
         stats = getattr(self.dataset.meta, "stats", None) or {}
         out = {}
         for key, col in ((_features.STATE, self._state_key), (_features.ACTION, self._action_key)):
-            s = stats.get(col)
-            out[key] = (
-                {k: np.asarray(s[k], dtype=np.float64) for k in ("mean", "std", "min", "max")}
-                if s is not None
-                else column_stats(self._state if key == _features.STATE else self._action)
-            )
+            s = stats.get(col) or {}
+            have = {k: np.asarray(s[k], dtype=np.float64) for k in STAT_KEYS if k in s}
+            if len(have) < len(STAT_KEYS):
+                computed = column_stats(self._state if key == _features.STATE else self._action)
+                have = {**computed, **have}
+            out[key] = have
         return out
 
 

@@ -230,7 +230,9 @@ _POLICY_CLASSES = {
 def load_policy(
     policy_type: str, pretrained_path: str, dataset_stats: dict | None = None
 ) -> tuple[nn.Module, Any, Any]:
-    """Policy + pre/post-processors through LeRobot's own loading code (local dir or hub id)."""
+    """Policy + pre/post-processors through LeRobot's own loading code (local dir or hub id).
+    `dataset_stats` (fine-tuning on another dataset) replace the checkpoint's statistics in
+    both the preprocessor's normalizer and the postprocessor's unnormalizer."""
     import importlib
 
     from lerobot.policies.factory import make_pre_post_processors
@@ -242,26 +244,120 @@ def load_policy(
     module, name = _POLICY_CLASSES[policy_type]
     cls = getattr(importlib.import_module(module), name)
     policy = cls.from_pretrained(pretrained_path)
-    overrides = {"normalizer_processor": {"stats": dataset_stats}} if dataset_stats else {}
+    pre_over = {"normalizer_processor": {"stats": dataset_stats}} if dataset_stats else {}
+    post_over = {"unnormalizer_processor": {"stats": dataset_stats}} if dataset_stats else {}
     pre, post = make_pre_post_processors(
-        policy.config, pretrained_path=pretrained_path, preprocessor_overrides=overrides
+        policy.config,
+        pretrained_path=pretrained_path,
+        preprocessor_overrides=pre_over,
+        postprocessor_overrides=post_over,
     )
     return policy, pre, post
 
 
+STATE_PROJECTION_FILE = "vlash_state_projection.safetensors"
+"""pi0.5's state projection, written beside LeRobot's checkpoint files by the vlash trainer."""
+
+OBSERVED_STATE = "observation.state_observed"
+"""Optional observation key for pi0.5 with a state projection: the state measured with the
+images (the prompt carries it, as in training), while ``observation.state`` is the one the
+engine conditions on (rolled forward); without it the prompt carries ``observation.state``."""
+
+
+def processor_step(pipeline: Any, name: str) -> Any:
+    """The first step of a LeRobot processor pipeline whose class is named `name`."""
+    for step in getattr(pipeline, "steps", ()):
+        if type(step).__name__ == name:
+            return step
+    raise ValueError(
+        f"the processor has no {name}; its steps: "
+        f"{[type(s).__name__ for s in getattr(pipeline, 'steps', ())]}"
+    )
+
+
+def _check_no_relative_actions(pipeline: Any) -> None:
+    for step in getattr(pipeline, "steps", ()):
+        if type(step).__name__ == "RelativeActionsProcessorStep" and getattr(
+            step, "enabled", False
+        ):
+            raise ValueError(
+                "LeRobot relative actions (use_relative_actions) are not supported here: the "
+                "offset branch states and RTC's previous chunk would need LeRobot's relative "
+                "transform per branch"
+            )
+
+
+def normalize_state(preprocessor: Any, state: Tensor) -> Tensor:
+    """`state` [..., S] through the normalizer step of LeRobot's preprocessor (its own math,
+    its own statistics and mode: mean/std, min/max, quantiles)."""
+    from lerobot.lerobot_types import TransitionKey
+    from lerobot.processor.converters import create_transition
+
+    step = processor_step(preprocessor, "NormalizerProcessorStep")
+    lead = state.shape[:-1]
+    out = step(create_transition(observation={_features.STATE: state.reshape(-1, state.shape[-1])}))
+    return out[TransitionKey.OBSERVATION][_features.STATE].reshape(*lead, -1)
+
+
+def normalize_action(preprocessor: Any, action: Tensor) -> Tensor:
+    """Robot-space actions [..., A] -> the model's normalized space, with the normalizer step
+    of LeRobot's preprocessor (the inverse of its postprocessor's unnormalizer)."""
+    from lerobot.lerobot_types import TransitionKey
+    from lerobot.processor.converters import create_transition
+
+    _check_no_relative_actions(preprocessor)
+    step = processor_step(preprocessor, "NormalizerProcessorStep")
+    return step(create_transition(action=action))[TransitionKey.ACTION]
+
+
+def load_state_projection(directory: str | Any, policy: LeRobotModule) -> nn.Linear | None:
+    """pi0.5's exported state projection (`STATE_PROJECTION_FILE`), or None when absent."""
+    from pathlib import Path
+
+    file = Path(directory) / STATE_PROJECTION_FILE
+    if not file.is_file():
+        return None
+    import safetensors.torch
+
+    proj = zero_state_projection(policy)
+    proj.load_state_dict(safetensors.torch.load_file(str(file)))
+    return proj.to(next(policy.parameters()).device).eval()
+
 
 class LeRobotChunkPolicy:
-    """`ChunkPolicy` around a LeRobot policy for the engine: LeRobot's preprocessor, its
-    `predict_action_chunk`, and its postprocessor (unnormalization). The engine decides which
-    state (current or rolled forward) is under ``observation.state``. No RTC here: LeRobot's
-    RTC skips the real VJP (see the project notes), so `supports_rtc` is False."""
+    """`ChunkPolicy` around a LeRobot pi0 / pi0.5 / SmolVLA policy for the engine: LeRobot's
+    preprocessor, a chunk, LeRobot's postprocessor (unnormalization). The engine decides
+    which state (current or rolled forward) is under ``observation.state``.
+
+    Plain inference is LeRobot's `predict_action_chunk`. Two things run vlash's own sampling
+    loop over LeRobot's prefix cache and denoiser (`vlash.policies.lerobot_rtc.sample_chunk`):
+    RTC (`RTCGuidance`: the real VJP through the denoiser, with `rtc_config`'s soft or hard
+    mask; the previous chunk is normalized with LeRobot's preprocessor and zero-padded to
+    max_action_dim), and pi0.5's `state_projection` (added to the adaRMS condition, as in
+    training). `infer(..., noise=)` fixes the initial noise [B, H, max_action_dim]."""
 
     def __init__(
-        self, policy: LeRobotModule, preprocessor: Any, postprocessor: Any, action_space: Any
+        self,
+        policy: LeRobotModule,
+        preprocessor: Any,
+        postprocessor: Any,
+        action_space: Any,
+        *,
+        state_projection: nn.Module | None = None,
+        rtc_config: Any = None,
     ):
+        from vlash.policies import lerobot_rtc as _lrtc
+
+        if preprocessor is None or postprocessor is None:
+            raise ValueError("LeRobotChunkPolicy needs LeRobot's pre- and postprocessor")
         self.policy = policy.eval()
         self.preprocessor, self.postprocessor = preprocessor, postprocessor
         self._action_space = action_space
+        self._kind = _lrtc.policy_kind(policy)
+        if state_projection is not None and self._kind != "pi05":
+            raise ValueError(f"a state projection is for pi0.5 only, not {self._kind}")
+        self.state_projection = state_projection
+        self.rtc_config = rtc_config if rtc_config is not None else _lrtc.ExactRTCConfig()
 
     @property
     def horizon(self) -> int:
@@ -273,25 +369,78 @@ class LeRobotChunkPolicy:
 
     @property
     def supports_rtc(self) -> bool:
-        return False
+        return True
 
-    def infer(self, observation: Any, rtc: Any = None) -> Any:
+    def _raw_batch(self, observation: Any) -> dict[str, Any]:
         import numpy as np
 
-        if rtc is not None:
-            raise ValueError("LeRobotChunkPolicy does not run RTC guidance (supports_rtc is False)")
         batch: dict[str, Any] = {}
         for key, value in observation.items():
             if key == _features.TASK:
                 batch[key] = [value] if isinstance(value, str) else list(value)
-                continue
-            if key.startswith(_features.IMAGES_PREFIX):
+            elif key.startswith(_features.IMAGES_PREFIX):
                 batch[key] = _images.to_float_images(value)
             else:
                 batch[key] = torch.as_tensor(np.asarray(value)).float()
         if _features.TASK in batch and len(batch[_features.TASK]) == 1:
             batch[_features.TASK] = batch[_features.TASK] * int(batch[_features.STATE].shape[0])
-        with torch.no_grad():
-            chunk = self.policy.predict_action_chunk(self.preprocessor(batch))
-            chunk = self.postprocessor(chunk)
+        return batch
+
+    def preprocess(self, observation: Any) -> tuple[dict[str, Any], Tensor | None]:
+        """LeRobot's preprocessor on `observation`; with a pi0.5 state projection also the
+        adaRMS offset [B, width] of the (normalized, padded) conditioning state."""
+        batch = self._raw_batch(observation)
+        observed = batch.pop(OBSERVED_STATE, None)
+        state = batch[_features.STATE]
+        if observed is not None and self.state_projection is not None:
+            batch[_features.STATE] = observed  # the prompt carries the measured state
+        processed = self.preprocessor(batch)
+        if self.state_projection is None:
+            return processed, None
+        cfg = self.policy.config
+        device = processed[OBS_LANGUAGE_TOKENS].device
+        norm = normalize_state(self.preprocessor, state.to(device))
+        norm = torch.nn.functional.pad(norm, (0, cfg.max_state_dim - norm.shape[-1]))
+        proj = self.state_projection
+        weight = next(proj.parameters())
+        return processed, proj(norm.to(weight.device, weight.dtype))
+
+    @torch.no_grad()
+    def sample(self, observation: Any, rtc: Any = None, *, noise: Tensor | None = None) -> Tensor:
+        """The chunk [B, H, A] in the model's normalized space (before postprocessing)."""
+        from vlash.policies import lerobot_rtc as _lrtc
+
+        processed, offset = self.preprocess(observation)
+        a = _lrtc.action_dim(self.policy)
+        if rtc is None and offset is None:
+            return self.policy.predict_action_chunk(processed, noise=noise)
+        if getattr(self.policy.config, "adapt_to_pi_aloha", False):
+            raise ValueError("vlash's sampling loop does not support SmolVLA adapt_to_pi_aloha")
+        cfg = self.rtc_config
+        previous = weights = None
+        if rtc is not None:
+            prev = torch.as_tensor(rtc.prev_actions, dtype=torch.float32)
+            previous = normalize_action(self.preprocessor, prev)
+            weights = torch.as_tensor(
+                _lrtc.mask_weights(
+                    cfg.mask, self.horizon, rtc.delay, rtc.execution_horizon, rtc.num_valid
+                ),
+                dtype=torch.float32,
+            )
+        out = _lrtc.sample_chunk(
+            self.policy,
+            processed,
+            noise=noise,
+            num_steps=cfg.num_steps,
+            previous=previous,
+            weights=weights,
+            beta=cfg.beta,
+            cond_offset=offset,
+        )
+        return out[..., :a]
+
+    def infer(self, observation: Any, rtc: Any = None, *, noise: Tensor | None = None) -> Any:
+        import numpy as np
+
+        chunk = self.postprocessor(self.sample(observation, rtc, noise=noise))
         return torch.as_tensor(chunk).float().cpu().numpy().astype(np.float64)

@@ -6,6 +6,14 @@ exactly as LeRobot's `sample_actions` does; every velocity call then runs LeRobo
 `denoise_step` on that cache, so autograd gives the real vector-Jacobian product through
 the action expert. LeRobot's time is mirrored (its s = 1 - t runs noise -> data from 1 to 0)
 and its velocity is eps - a, hence v_vlash(x, t) = -denoise_step(x, 1 - t).
+
+pi0.5 with vlash's state projection (offset fine-tuning, `Pi05Backbone`) runs
+`pi05_denoise_step` instead: LeRobot's own denoise step with the projected state added to
+the adaRMS condition (LeRobot's `denoise_step` computes that condition inside, so it cannot
+take it), made of the same LeRobot pieces. With a zero projection it is LeRobot's step.
+
+`sample_chunk` is the one sampling loop (plain Euler, or RTC-guided with the soft or hard
+prefix mask of `ExactRTCConfig`); `LeRobotChunkPolicy` calls it.
 """
 
 from __future__ import annotations
@@ -14,10 +22,12 @@ from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any, Literal
 
+import numpy as np
 import torch
 from torch import Tensor
 
 from vlash.core import features as _features
+from vlash.core import flow as _flow
 from vlash.core import rtc as _rtc
 from vlash.core.flow import VelocityFn
 
@@ -95,11 +105,98 @@ def encode_prefix(policy: Any, batch: dict[str, Tensor]) -> PrefixCache:
     return PrefixCache(kind, pad, kv, state if kind == "pi0" else None)
 
 
+RTCMask = Literal["soft", "hard"]
+"""soft: PI's prefix weights (1 on the frozen prefix, an exponential ramp to 0 at H - s);
+hard: 1 on the frozen prefix (i < d), 0 after."""
+
+
+@dataclass(frozen=True)
+class ExactRTCConfig:
+    """How `LeRobotChunkPolicy` runs RTC. mask: `RTCMask`. beta: the guidance-weight cap
+    (PI: 5). num_steps: Euler steps (None: the policy's own num_inference_steps / num_steps)."""
+
+    mask: RTCMask = "soft"
+    beta: float = 5.0
+    num_steps: int | None = None
+
+    def __post_init__(self) -> None:
+        if self.mask not in ("soft", "hard"):
+            raise ValueError(f"mask must be 'soft' or 'hard', got {self.mask!r}")
+        if self.beta <= 0:
+            raise ValueError(f"beta must be > 0, got {self.beta}")
+        if self.num_steps is not None and self.num_steps < 1:
+            raise ValueError(f"num_steps must be >= 1, got {self.num_steps}")
+
+
+def mask_weights(
+    mask: RTCMask, horizon: int, delay: int, execution_horizon: int, num_valid: int | None = None
+) -> np.ndarray:
+    """[H] guidance weights of `mask`; positions at or past `num_valid` get 0."""
+    if mask == "soft":
+        return _rtc.prefix_weights(horizon, delay, execution_horizon, num_valid)
+    if mask != "hard":
+        raise ValueError(f"unknown RTC mask {mask!r}; valid: ['hard', 'soft']")
+    if not 0 <= delay <= horizon:
+        raise ValueError(f"need 0 <= d <= H; got H={horizon}, d={delay}")
+    w = np.zeros(horizon, dtype=np.float64)
+    w[:delay] = 1.0
+    if num_valid is not None:
+        w[max(int(num_valid), 0) :] = 0.0
+    return w
+
+
+def pi05_denoise_step(
+    model: Any, prefix: PrefixCache, x_t: Tensor, timestep: Tensor, cond_offset: Tensor
+) -> Tensor:
+    """LeRobot's pi0.5 `denoise_step` (same pieces, same order) with `cond_offset` [B, width]
+    (the projected offset state) added to the adaRMS condition of the action expert."""
+    from lerobot.policies.common.vla_utils import (
+        clone_past_key_values,
+        make_att_2d_masks,
+        prepare_attention_masks_4d,
+    )
+
+    suffix, s_pad, s_att, cond = model.embed_suffix(x_t, timestep)
+    cond = cond + cond_offset.to(cond.dtype)
+    pad = prefix.prefix_pad_masks
+    b, p, n = pad.shape[0], pad.shape[1], s_pad.shape[1]
+    mask = torch.cat([pad[:, None, :].expand(b, n, p), make_att_2d_masks(s_pad, s_att)], dim=2)
+    pos = torch.sum(pad, dim=-1)[:, None] + torch.cumsum(s_pad, dim=1) - 1
+    pwe = model.paligemma_with_expert
+    pwe.gemma_expert.model.config._attn_implementation = "eager"  # as LeRobot's step does
+    (_, out), _ = pwe.forward(
+        attention_mask=prepare_attention_masks_4d(mask),
+        position_ids=pos,
+        past_key_values=clone_past_key_values(prefix.past_key_values),
+        inputs_embeds=[None, suffix],
+        use_cache=False,
+        adarms_cond=[None, cond],
+    )
+    return model.action_out_proj(out[:, -model.config.chunk_size :].to(torch.float32))
+
+
 def velocity_fn(
-    policy: Any, prefix: PrefixCache, denoise_step: Callable[..., Tensor] | None = None
+    policy: Any,
+    prefix: PrefixCache,
+    denoise_step: Callable[..., Tensor] | None = None,
+    *,
+    cond_offset: Tensor | None = None,
 ) -> VelocityFn:
     """v_vlash(x, t) = -denoise_step(prefix, x, 1 - t), differentiable in x ([B, H, max_action_dim]).
-    `denoise_step`: LeRobot's `model.denoise_step` (default) or a torch.compile'd version of it."""
+    `denoise_step`: LeRobot's `model.denoise_step` (default) or a torch.compile'd version of it.
+    `cond_offset`: pi0.5 only, the projected state added to the adaRMS condition
+    (`pi05_denoise_step`)."""
+    if cond_offset is not None:
+        if prefix.kind != "pi05":
+            raise ValueError(f"cond_offset is for pi0.5 only, not {prefix.kind}")
+        model, offset = policy.model, cond_offset
+
+        def v_proj(x: Tensor, t: Tensor) -> Tensor:
+            return -pi05_denoise_step(model, prefix, x, (1.0 - t).to(torch.float32), offset).to(
+                x.dtype
+            )
+
+        return v_proj
     step = denoise_step or policy.model.denoise_step
 
     def v(x: Tensor, t: Tensor) -> Tensor:
@@ -112,6 +209,47 @@ def velocity_fn(
         return -out.to(x.dtype)
 
     return v
+
+
+def num_steps_of(policy: Any) -> int:
+    """The policy's own number of Euler steps (pi0/pi0.5 num_inference_steps, SmolVLA num_steps)."""
+    cfg = policy.config
+    return int(getattr(cfg, "num_inference_steps", None) or cfg.num_steps)
+
+
+def sample_chunk(
+    policy: Any,
+    batch: dict[str, Tensor],
+    *,
+    noise: Tensor | None = None,
+    num_steps: int | None = None,
+    previous: Tensor | None = None,
+    weights: Tensor | None = None,
+    beta: float = 5.0,
+    cond_offset: Tensor | None = None,
+    denoise_step: Callable[..., Tensor] | None = None,
+) -> Tensor:
+    """A chunk [B, H, max_action_dim] in the model's normalized space: Euler sampling over
+    LeRobot's prefix cache and denoiser, RTC-guided (the real VJP) toward `previous`
+    ([B, H, A <= max_action_dim], zero-padded here) with `weights` ([H] or [B, H]) when given.
+    `batch`: preprocessed (normalized, tokenized) observations."""
+    cfg = policy.config
+    prefix = encode_prefix(policy, batch)
+    b = prefix.prefix_pad_masks.shape[0]
+    device = prefix.prefix_pad_masks.device
+    steps = num_steps or num_steps_of(policy)
+    if noise is None:
+        noise = torch.randn(b, cfg.chunk_size, cfg.max_action_dim, device=device)
+    noise = noise.to(device)
+    v = velocity_fn(policy, prefix, denoise_step, cond_offset=cond_offset)
+    if previous is None:
+        with torch.no_grad():
+            return _flow.euler_sample(v, noise, steps)
+    if weights is None:
+        raise ValueError("RTC guidance needs weights with the previous chunk")
+    a = previous.shape[-1]
+    target = torch.nn.functional.pad(previous.to(device, noise.dtype), (0, cfg.max_action_dim - a))
+    return _rtc.guided_sample(v, noise, target, weights.to(device, noise.dtype), steps, beta)
 
 
 def guided_chunk(
@@ -128,20 +266,17 @@ def guided_chunk(
     """Exact RTC chunk [B, H, action_dim]: guided Euler sampling toward `previous` ([B, H,
     action_dim], the previous chunk aligned to the new one, in the model's normalized space)
     with prefix `weights` ([H] or [B, H], from `vlash.core.rtc.prefix_weights`)."""
-    cfg = policy.config
-    prefix = encode_prefix(policy, batch)
-    b = prefix.prefix_pad_masks.shape[0]
-    device = prefix.prefix_pad_masks.device
-    a = previous.shape[-1]
-    steps = num_steps or getattr(cfg, "num_inference_steps", None) or cfg.num_steps
-    if noise is None:
-        noise = torch.randn(b, cfg.chunk_size, cfg.max_action_dim, device=device)
-    target = torch.nn.functional.pad(previous.to(device, noise.dtype), (0, cfg.max_action_dim - a))
-    w = weights.to(device, noise.dtype)
-    out = _rtc.guided_sample(
-        velocity_fn(policy, prefix, denoise_step), noise, target, w, steps, beta
+    out = sample_chunk(
+        policy,
+        batch,
+        noise=noise,
+        num_steps=num_steps,
+        previous=previous,
+        weights=weights,
+        beta=beta,
+        denoise_step=denoise_step,
     )
-    return out[..., :a]
+    return out[..., : previous.shape[-1]]
 
 
 def action_dim(policy: Any) -> int:

@@ -363,19 +363,29 @@ def _build_small_vla(
 def _build_lerobot(
     d: Path, raw: dict[str, Any], meta: PolicyMeta, overrides: dict[str, Any]
 ) -> Any:
+    """LeRobot's own loading (policy + processors), pi0.5's exported state projection when
+    the checkpoint has one, and the RTC settings (`lerobot_rtc.ExactRTCConfig`) overridden."""
     from vlash.policies import lerobot_adapters as _la
+    from vlash.policies import lerobot_rtc as _lrtc
 
     policy, pre, post = _la.load_policy(meta.policy_type, str(d))
-    return _la.LeRobotChunkPolicy(policy, pre, post, meta.action_space)
+    projection = _la.load_state_projection(d, policy) if meta.policy_type == "pi05" else None
+    rtc = _lrtc.ExactRTCConfig(
+        **{k[len("rtc_") :]: v for k, v in overrides.items() if k.startswith("rtc_")}
+    )
+    return _la.LeRobotChunkPolicy(
+        policy, pre, post, meta.action_space, state_projection=projection, rtc_config=rtc
+    )
 
 
+_LEROBOT_OVERRIDES = ("rtc_mask", "rtc_beta", "rtc_num_steps")
 _FLOW_MIXER_OVERRIDES = ("rtc_method", "beta", "bid_samples", "num_steps", "num_threads")
 REGISTRY: dict[str, tuple[Builder, tuple[str, ...]]] = {
     "flow_mixer": (_build_flow_mixer, _FLOW_MIXER_OVERRIDES),
     "small_vla": (_build_small_vla, ("num_steps", "device", "seed")),
-    "pi0": (_build_lerobot, ()),
-    "pi05": (_build_lerobot, ()),
-    "smolvla": (_build_lerobot, ()),
+    "pi0": (_build_lerobot, _LEROBOT_OVERRIDES),
+    "pi05": (_build_lerobot, _LEROBOT_OVERRIDES),
+    "smolvla": (_build_lerobot, _LEROBOT_OVERRIDES),
 }
 """config "type" -> (builder, the inference settings `load` may override: none changes weights)."""
 

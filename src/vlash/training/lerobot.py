@@ -17,10 +17,12 @@ from vlash.policies import pretrained as _pretrained
 from vlash.policies.lerobot_adapters import (
     OBS_LANGUAGE_ATTENTION_MASK,
     OBS_LANGUAGE_TOKENS,
+    STATE_PROJECTION_FILE,
     Pi0Backbone,
     Pi05Backbone,
     SmolVLABackbone,
     load_policy,
+    normalize_state,
     zero_state_projection,
 )
 from vlash.training import lora as _lora
@@ -82,14 +84,17 @@ class LeRobotTrainable(nn.Module):
         branch_state = torch.as_tensor(batch[_features.STATE])
         if self.preprocessor is not None:
             batch = dict(batch)
-            if isinstance(self.backbone, Pi05Backbone) and branch_state.dim() == 3:
-                batch[_features.STATE] = branch_state[:, 0]  # the prompt carries s_t (offset 0)
+            shared_pi05 = isinstance(self.backbone, Pi05Backbone) and branch_state.dim() == 3
+            if shared_pi05:
+                # the prompt carries s_t (offset 0): LeRobot tokenizes one state per sample
+                batch[_features.STATE] = branch_state[:, 0]
             batch = self.preprocessor(batch)
-            if isinstance(self.backbone, Pi05Backbone) and branch_state.dim() == 3:
-                raise NotImplementedError(
-                    "pi0.5 with LeRobot's preprocessor on shared-observation batches: the offset "
-                    "branch states would need LeRobot's quantile normalization, which vlash does "
-                    "not implement yet (the trainable module never had it)"
+            if shared_pi05:
+                # each branch's s_t+d, normalized by the preprocessor's own normalizer step,
+                # reaches the expert through the state projection
+                device = batch[OBS_LANGUAGE_TOKENS].device
+                batch[_features.STATE] = normalize_state(
+                    self.preprocessor, branch_state.float().to(device)
                 )
         cfg = self.base.config
         prep = getattr(self.base, "_preprocess_images", None) or self.base.prepare_images
@@ -169,7 +174,7 @@ class LeRobotTrainable(nn.Module):
             import safetensors.torch
 
             proj = {k: v.detach().cpu().contiguous() for k, v in projection.state_dict().items()}
-            safetensors.torch.save_file(proj, str(directory / "vlash_state_projection.safetensors"))
+            safetensors.torch.save_file(proj, str(directory / STATE_PROJECTION_FILE))
         _pretrained.write_meta(directory, meta)
 
 

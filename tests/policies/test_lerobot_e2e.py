@@ -1,0 +1,161 @@
+"""pi0, pi0.5 and SmolVLA end to end with LeRobot's REAL pre/post-processors: a tiny checkpoint
+(LeRobot's own processors, a tiny tokenizer passed by path) is fine-tuned a few steps with
+offsets and shared observation through the real trainer, exported, reloaded with LeRobot's
+`from_pretrained` and with `vlash.policies.pretrained.load`, and the deployed chunk equals
+the trained model's own output on the same input and noise."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import torch
+
+pytest.importorskip("transformers")
+from lerobot.policies.factory import make_pre_post_processors  # noqa: E402
+
+from tests.policies.tiny_lerobot import IMAGE_KEY, tiny_gemma, write_checkpoint  # noqa: E402
+from vlash.core import features, flow  # noqa: E402
+from vlash.core.action_space import ActionSpace  # noqa: E402
+from vlash.policies import lerobot_adapters as la  # noqa: E402
+from vlash.policies import lerobot_rtc, packed_flow, pretrained  # noqa: E402
+from vlash.runtime.interfaces import RTCGuidance  # noqa: E402
+from vlash.training import trainer  # noqa: E402
+from vlash.training.config import DatasetConfig, OptimizerConfig, PolicyConfig, TrainConfig  # noqa: E402
+
+H, A, MAX_DIM = 4, 2, 8
+KINDS = ("pi0", "pi05", "smolvla")
+
+
+@pytest.fixture(scope="module", params=KINDS)
+def trained(request, tmp_path_factory):
+    kind = request.param
+    root = tmp_path_factory.mktemp(kind)
+    ckpt = write_checkpoint(kind, root / "base", horizon=H, state_dim=2, action_dim=A)
+    tc = TrainConfig(
+        policy=PolicyConfig(
+            type=kind, pretrained_path=str(ckpt), horizon=H, pi05_state_projection=kind == "pi05"
+        ),
+        dataset=DatasetConfig(max_offset=2, synthetic_episodes=4, synthetic_length=12),
+        optimizer=OptimizerConfig(lr=1e-4, warmup_steps=1),
+        steps=2, batch_size=2, save_every=2, log_every=1, cpu=True,
+        output_dir=str(root / "out"), progress=False,
+    )  # fmt: skip
+    with tiny_gemma(kind):
+        res = trainer.train(tc)
+        loaded, meta = pretrained.load(root / "out")
+    return kind, res, loaded, meta, root / "out/checkpoints/000002/pretrained_model"
+
+
+def _obs(b=2, seed=0):
+    rng = np.random.default_rng(seed)
+    return {
+        features.STATE: rng.uniform(-0.8, 0.8, (b, 2)),
+        IMAGE_KEY: rng.integers(0, 255, (b, 32, 32, 3), dtype=np.uint8),
+        features.TASK: "reach the red target",
+    }
+
+
+def _trained_chunk(res, obs, noise) -> np.ndarray:
+    """The trained module's own output: Euler over its training velocity (the packed backbone
+    with one branch, LeRobot's preprocessor, the projected state for pi0.5), unnormalized by
+    its postprocessor."""
+    module = res.module.eval()
+    chunk_policy = la.LeRobotChunkPolicy(
+        module.base, module.preprocessor, module.postprocessor, None
+    )
+    raw = chunk_policy._raw_batch(obs)
+    b = raw[features.STATE].shape[0]
+    raw[features.STATE] = raw[features.STATE][:, None]
+    raw[features.ACTION] = torch.zeros(b, 1, H, A)
+    with torch.no_grad():
+        x = module.inputs(raw)
+
+        def v(x_t, t):
+            if isinstance(module.backbone, la.Pi0Backbone):
+                out = packed_flow.packed_velocity(
+                    module.backbone, x["observation"], x["state"], x_t[:, None], t[:, None]
+                )
+            else:
+                out = module.backbone(x["observation"], x["state"], x_t[:, None], t[:, None])
+            return out[:, 0]
+
+        steps = lerobot_rtc.num_steps_of(module.base)
+        chunk = flow.euler_sample(v, noise.clone(), steps)[..., :A]
+        return module.postprocessor(chunk).double().numpy()
+
+
+def test_checkpoint_reloads_with_lerobot_and_carries_the_deployment_facts(trained):
+    kind, res, loaded, meta, exported = trained
+    assert len(res.losses) == 2 and np.isfinite(res.losses).all()
+    cls = type(res.module.base)
+    with tiny_gemma(kind):
+        reloaded = cls.from_pretrained(str(exported))
+    trained_state = res.module.policy.state_dict()
+    for k, v in reloaded.state_dict().items():
+        torch.testing.assert_close(v, trained_state[k])
+    pre, post = make_pre_post_processors(reloaded.config, pretrained_path=str(exported))
+    assert pre(loaded._raw_batch(_obs()))[la.OBS_LANGUAGE_TOKENS].shape[0] == 2
+    # the dataset's statistics (quantiles included) in the normalizer AND the unnormalizer
+    norm = la.processor_step(pre, "NormalizerProcessorStep")._tensor_stats
+    unnorm = la.processor_step(post, "UnnormalizerProcessorStep")._tensor_stats
+    for key in ("mean", "std", "q01", "q99"):
+        torch.testing.assert_close(norm["action"][key], unnorm["action"][key])
+    assert norm["action"]["mean"].abs().max() > 0  # not the base checkpoint's unit statistics
+    # what deployment reads from the checkpoint: offsets, action kinds, state <- action map
+    assert meta.trained_offsets == (0, 1, 2)
+    assert meta.action_space == ActionSpace.absolute(2) == loaded.action_space
+    assert meta.action_space.kinds == ("absolute", "absolute")
+    assert meta.action_space.state_source == (0, 1)
+    assert loaded.supports_rtc and loaded.horizon == H
+    assert (exported / la.STATE_PROJECTION_FILE).is_file() == (kind == "pi05")
+    assert (loaded.state_projection is not None) == (kind == "pi05")
+
+
+def test_deployed_chunk_equals_the_trained_model_output(trained):
+    kind, res, loaded, _, _ = trained
+    obs = _obs(seed=1)
+    noise = torch.randn(2, H, MAX_DIM, generator=torch.Generator().manual_seed(0))
+    got = loaded.infer(obs, noise=noise)
+    assert got.shape == (2, H, A) and np.isfinite(got).all()
+    np.testing.assert_allclose(got, _trained_chunk(res, obs, noise), rtol=1e-4, atol=1e-4)
+
+
+def test_rtc_with_zero_weights_is_the_plain_chunk_and_guidance_pulls_to_the_prefix(trained):
+    _, _, loaded, _, _ = trained
+    obs = _obs(seed=2)
+    noise = torch.randn(2, H, MAX_DIM, generator=torch.Generator().manual_seed(1))
+    plain = loaded.infer(obs, noise=noise)
+    prev = plain + 0.5
+    none_valid = RTCGuidance(prev, num_valid=0, delay=2, execution_horizon=1)
+    np.testing.assert_allclose(loaded.infer(obs, none_valid, noise=noise), plain, atol=1e-4)
+    rtc = RTCGuidance(prev, num_valid=H, delay=2, execution_horizon=1)
+    guided = loaded.infer(obs, rtc, noise=noise)
+    err = lambda c: np.abs(c[:, :2] - prev[:, :2]).mean()  # noqa: E731
+    assert err(guided) < err(plain)
+
+
+def test_pi05_state_projection_is_used_at_inference(trained):
+    kind, _, loaded, _, _ = trained
+    if kind != "pi05":
+        pytest.skip("pi0.5 only")
+    obs = _obs(seed=3)
+    noise = torch.randn(2, H, MAX_DIM, generator=torch.Generator().manual_seed(2))
+    base = loaded.infer(obs, noise=noise)
+    proj = loaded.state_projection
+    saved = {k: v.clone() for k, v in proj.state_dict().items()}
+    try:
+        with torch.no_grad():
+            proj.weight.mul_(100.0).add_(0.1)
+        assert np.abs(loaded.infer(obs, noise=noise) - base).max() > 1e-3
+        with torch.no_grad():
+            proj.weight.zero_()
+            proj.bias.zero_()
+        # a zero projection is exactly LeRobot's own pi0.5
+        with torch.no_grad():
+            batch = loaded.preprocessor(loaded._raw_batch(obs))
+            ref = loaded.postprocessor(loaded.policy.predict_action_chunk(batch, noise=noise))
+        np.testing.assert_allclose(
+            loaded.infer(obs, noise=noise), ref.double().numpy(), rtol=1e-4, atol=1e-4
+        )
+    finally:
+        proj.load_state_dict(saved)
