@@ -1,5 +1,6 @@
 """The gymnasium and LeRobot adapters, driven by the engine end to end."""
 
+import functools
 from dataclasses import dataclass
 
 import gymnasium as gym
@@ -63,6 +64,7 @@ def test_gym_missing_state_key_is_clear():
         robot.get_observation()
 
 
+@functools.cache  # registered in LeRobot's registry once
 def _make_lerobot_robot():
     from lerobot.robots import Robot, RobotConfig
 
@@ -136,3 +138,68 @@ def test_lerobot_robot_through_engine(tmp_path):
     assert arm.is_connected and len(arm.sent) == len(tl.ticks) == 12
     assert set(arm.sent[-1]) == {"shoulder.pos", "elbow.pos"}
     assert arm.q["shoulder.pos"] == pytest.approx(0.3) and arm.q["elbow.pos"] == pytest.approx(-0.3)
+
+
+def _arm(tmp_path, frames):
+    """A TestArm whose camera hands out `frames` in turn (None: no frame; "timeout": the
+    read raises TimeoutError as LeRobot's cameras do; "same": the previous array again)."""
+    TestArm, TestArmConfig = _make_lerobot_robot()
+    arm = TestArm(TestArmConfig(id="t", calibration_dir=tmp_path))
+    seq = iter(frames)
+    last = {"img": None}
+
+    def get_observation():
+        f = next(seq)
+        if f == "timeout":
+            raise TimeoutError("camera: no new frame")
+        obs = dict(arm.q)
+        if f == "same":
+            obs["top"] = last["img"]
+        elif f is not None:
+            last["img"] = np.full((4, 4, 3), f, np.uint8)
+            obs["top"] = last["img"]
+        return obs
+
+    arm.get_observation = get_observation
+    return arm
+
+
+def test_lerobot_missing_frames_are_reused_then_reported_out(tmp_path):
+    arm = _arm(tmp_path, [1, None, "same", "timeout", 2, None])
+    robot = LeRobotRobot(arm, max_frame_reuse=2)
+    robot.reset()
+    images = []
+    for _ in range(6):
+        obs = robot.get_observation()
+        images.append(int(obs["observation.images.top"][0, 0, 0, 0]))
+        images.append(robot.cameras_ok)
+    # frame 1 reused twice (missing, stale), then out (timeout: state kept); 2 fresh; reused
+    assert images == [1, True, 1, True, 1, True, 1, False, 2, True, 2, True]
+    assert robot.reused_frames == 3 and robot.frames_out == 1
+
+
+def test_lerobot_missing_frame_without_reuse_raises_clearly(tmp_path):
+    robot = LeRobotRobot(_arm(tmp_path, [None]))
+    robot.reset()
+    with pytest.raises(KeyError, match="no frame for camera 'top'"):
+        robot.get_observation()
+
+
+def test_lerobot_rename_map_and_delta_dims_sent_as_targets(tmp_path):
+    TestArm, TestArmConfig = _make_lerobot_robot()
+    arm = TestArm(TestArmConfig(id="t", calibration_dir=tmp_path))
+    arm.q = {"shoulder.pos": 1.0, "elbow.pos": 2.0}
+    space = ActionSpace(kinds=("delta", "absolute"), state_dim=2, state_source=(0, 1))
+    robot = LeRobotRobot(
+        arm,
+        action_space=space,
+        rename_map={"observation.images.top": "observation.images.cam0"},
+    )
+    robot.reset()
+    obs = robot.get_observation()
+    assert "observation.images.cam0" in obs and "observation.images.top" not in obs
+    robot.send_action(np.array([[0.5, -3.0]]))
+    assert arm.sent[-1] == {"shoulder.pos": 1.5, "elbow.pos": -3.0}
+    undriven = ActionSpace(kinds=("delta", "absolute"), state_dim=2, state_source=(None, 1))
+    with pytest.raises(ValueError, match="drive no state dim"):
+        LeRobotRobot(arm, action_space=undriven)

@@ -60,7 +60,9 @@ def resolve_source(path: str) -> PolicySource:
                 "pretrained dir (config.json)"
             )
         raw = read_config(p)
-    else:  # a hub id: LeRobot downloads the config
+    elif p.is_absolute() or path.startswith((".", "~")) or path.count("/") > 1:
+        raise FileNotFoundError(f"--policy.path {path} does not exist")
+    else:  # a hub id (owner/name): LeRobot downloads the config
         from lerobot.configs.policies import PreTrainedConfig
 
         cfg = PreTrainedConfig.from_pretrained(path)

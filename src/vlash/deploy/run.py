@@ -182,17 +182,19 @@ def run(cfg: RunConfig, *, t0: float | None = None) -> RunResult:
     factory = PolicyFactory(
         source, space, cfg.policy.device, cfg.policy.num_steps, cfg.seed, cfg.policy.num_threads
     )
-    log.info("policy %s (%s), loading", source.path, source.policy_type)
+    log.info("policy %s (%s): loading", source.path, source.policy_type)
     worker = make_worker(cfg, factory)
+    log.info("policy ready after %.2f s", time.perf_counter() - t0)
     if cfg.mode == "rtc" and not worker.spec.supports_rtc:
         worker.close()
         raise ValueError(f"--mode=rtc: a {source.policy_type} policy does not support RTC")
     engine: Engine | None = None
     status: Status = "completed"
     error: str | None = None
-    try:
-        with stop_on_signals(robot.request_stop):
+    with stop_on_signals(robot.request_stop):
+        try:
             robot.reset(cfg.seed)  # connects
+            log.info("robot connected after %.2f s", time.perf_counter() - t0)
             latency = warm_up(
                 worker,
                 robot.get_observation(),
@@ -219,19 +221,19 @@ def run(cfg: RunConfig, *, t0: float | None = None) -> RunResult:
                 " (dry run: nothing is sent)" if cfg.dry_run else "",
             )
             engine.run(2**62, seed=cfg.seed)
-        if robot.stop_reason not in (None, "duration"):
-            status = "stopped"
-    except RuntimeFault as e:
-        status, error = "fault", f"{type(e).__name__}: {e}"
-        log.error("stopping on a fault (hold, then disconnect): %s", error)
-    finally:
-        if engine is None:
-            worker.close()  # the engine closes it once it has run
-        robot.finish(
-            return_to_initial=cfg.return_to_initial_position,
-            fps=fps,
-            duration_s=cfg.return_duration_s,
-        )
+            if robot.stop_reason not in (None, "duration"):
+                status = "stopped"
+        except RuntimeFault as e:
+            status, error = "fault", f"{type(e).__name__}: {e}"
+            log.error("stopping on a fault (hold, then disconnect): %s", error)
+        finally:  # still under the signal handlers: a second Ctrl-C here exits at once
+            if engine is None:
+                worker.close()  # the engine closes it once it has run
+            robot.finish(
+                return_to_initial=cfg.return_to_initial_position,
+                fps=fps,
+                duration_s=cfg.return_duration_s,
+            )
     tl = engine.timeline if engine is not None else None
     first_action_s = None
     first = next((i for i, c in enumerate(tl.chunk_ids) if c >= 0), None) if tl else None
@@ -327,9 +329,11 @@ def main(argv: Sequence[str] | None = None) -> int:
             level=logging.INFO, format="%(asctime)s %(levelname)s %(name)s: %(message)s"
         )
     cfg = parse(sys.argv[1:] if argv is None else argv)
+    from vlash.deploy.display import DisplayUnavailableError
+
     try:
         result = run(cfg, t0=t0)
-    except (FeatureMismatchError, ValueError, FileNotFoundError) as e:
+    except (FeatureMismatchError, ValueError, FileNotFoundError, DisplayUnavailableError) as e:
         print(f"vlash run: error: {e}", file=sys.stderr)
         return 2
     print(_summary(result))

@@ -14,7 +14,7 @@ make some observations miss their camera frame, as a USB camera that times out d
 from __future__ import annotations
 
 import dataclasses
-from typing import Any
+from typing import Any, ClassVar
 
 import numpy as np
 from lerobot.robots.robot import Robot
@@ -32,9 +32,12 @@ class VlashSimRobot(Robot):
 
     config_class = VlashSimRobotConfig
     name = "vlash_sim"
+    last: ClassVar[VlashSimRobot | None] = None
+    """The most recently created instance (to inspect a run started from the command line)."""
 
     def __init__(self, config: VlashSimRobotConfig):
         super().__init__(config)
+        VlashSimRobot.last = self
         self.config: VlashSimRobotConfig = config
         _tasks.task_classes(config.task)  # an unknown task: a clear error now, not at connect
         self._task: _tasks.ArmTask | None = None
@@ -45,6 +48,10 @@ class VlashSimRobot(Robot):
         """Every action received since connect (for tests and dry-run checks)."""
         self.connects = 0
         self.disconnects = 0
+        self.last_joints: dict[str, float] = {}
+        """The joint positions of the last observation read."""
+        self.initial_joints: dict[str, float] = {}
+        """The joint positions of the first observation read after connecting."""
 
     # ---- features -----------------------------------------------------------------------
     @property
@@ -86,6 +93,7 @@ class VlashSimRobot(Robot):
         )
         self.reads = self.dropped_frames = 0
         self.sent = []
+        self.initial_joints = {}
         self.connects += 1
 
     def calibrate(self) -> None:
@@ -114,6 +122,9 @@ class VlashSimRobot(Robot):
         task = self._connected_task()
         self.reads += 1
         obs: dict[str, Any] = {m: float(q) for m, q in zip(self._motors, task.q[0], strict=True)}
+        self.last_joints = dict(obs)
+        if not self.initial_joints:
+            self.initial_joints = dict(obs)
         if self._frame_dropped():
             self.dropped_frames += 1
         else:
