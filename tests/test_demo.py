@@ -80,6 +80,38 @@ def test_flow_demo_wall_clock_measures_real_latency(ckpt, tmp_path):
     assert not (tmp_path / "rollout.gif").exists()
 
 
+def test_flow_demo_starts_one_worker_per_checkpoint_and_reuses_it(ckpt, tmp_path, monkeypatch):
+    from vlash.runtime import workers
+
+    started, closed = [], []
+
+    class Counting(workers.ThreadWorker):
+        def __init__(self, policy, **kw):
+            super().__init__(policy, **kw)
+            started.append(self)
+
+        def close(self, timeout_s: float = 2.0) -> None:
+            closed.append(self)
+            super().close(timeout_s)
+
+    monkeypatch.setattr(workers, "ThreadWorker", Counting)
+    payload = flow.run(
+        FlowDemoConfig(
+            checkpoint=str(ckpt),
+            worker="thread",
+            modes=["sync", "naive", "vlash"],
+            num_envs=2,
+            gif_envs=0,
+            inference_ms=60,
+            ticks=12,
+            out_dir=str(tmp_path),
+        )
+    )
+    assert [r["mode"] for r in payload["results"]] == ["sync", "naive", "vlash"]
+    assert all(r["inferences"] >= 1 for r in payload["results"])
+    assert len(started) == 2 and closed == started  # baseline (sync, naive) + vlash, closed once
+
+
 @pytest.mark.parametrize(
     ("kw", "message"),
     [

@@ -255,46 +255,53 @@ def run(cfg: FlowDemoConfig) -> dict[str, Any]:
     }
 
     rows, timelines, frames, outcomes = [], {}, {}, {}
+    workers: dict[str, Worker] = {}
+    """One inference worker per checkpoint role, started once and reused by every mode
+    (a process worker takes seconds to start); the engines do not close them, we do."""
     bar = tqdm(cfg.modes, desc=f"vlash demo ({task_name}, {cfg.clock} clock)", unit="mode")
-    for mode in bar:
-        bar.set_postfix_str(f"{mode}: starting the inference worker")
-        task = _tasks.make_task(
-            task_name, cfg.num_envs, action_kind, cfg.seed, disturbance=disturbance
-        )
-        robot = RecordingTask(task, min(cfg.gif_envs, cfg.num_envs))
-        role = "vlash" if mode == "vlash" else "baseline"
-        factory = factories[role]
-        clock: Clock
-        worker: Worker
-        if cfg.clock == "wall":
-            clock = WallClock(fps)
-            worker = (
-                ProcessWorker(factory, num_threads=1)
-                if cfg.worker == "process"
-                else ThreadWorker(factory())
+    try:
+        for mode in bar:
+            task = _tasks.make_task(
+                task_name, cfg.num_envs, action_kind, cfg.seed, disturbance=disturbance
             )
-        else:
-            clock = SimClock(fps)
-            worker = SimulatedDelayWorker(policies[role], cfg.sim_delay)
-        engine = Engine(
-            robot,
-            worker,
-            EngineConfig(
-                mode=mode,
-                execution_horizon=cfg.execution_horizon,
-                trained_offsets=offsets if mode == "vlash" else None,
-                initial_delay_steps=expected_delay,
-            ),
-            clock,
-        )
-        bar.set_postfix_str(f"{mode}: running {ticks} ticks at {fps:g} Hz")
-        tl = engine.run(ticks, events=events, seed=cfg.seed)
-        m = tl.metrics()
-        m["success"] = float(task.success().mean())
-        rows.append(m)
-        timelines[mode] = tl
-        if robot.keep:
-            frames[mode], outcomes[mode] = render_snapshots(task_name, task_cfg, robot.snapshots)
+            robot = RecordingTask(task, min(cfg.gif_envs, cfg.num_envs))
+            role = "vlash" if mode == "vlash" else "baseline"
+            factory = factories[role]
+            clock: Clock
+            if role not in workers:
+                bar.set_postfix_str(f"{mode}: starting the {role} inference worker")
+                if cfg.clock == "sim":
+                    workers[role] = SimulatedDelayWorker(policies[role], cfg.sim_delay)
+                elif cfg.worker == "process":
+                    workers[role] = ProcessWorker(factory, num_threads=1)
+                else:
+                    workers[role] = ThreadWorker(factory())
+            clock = WallClock(fps) if cfg.clock == "wall" else SimClock(fps)
+            engine = Engine(
+                robot,
+                workers[role],
+                EngineConfig(
+                    mode=mode,
+                    execution_horizon=cfg.execution_horizon,
+                    trained_offsets=offsets if mode == "vlash" else None,
+                    initial_delay_steps=expected_delay,
+                ),
+                clock,
+                owns_worker=False,
+            )
+            bar.set_postfix_str(f"{mode}: running {ticks} ticks at {fps:g} Hz")
+            tl = engine.run(ticks, events=events, seed=cfg.seed)
+            m = tl.metrics()
+            m["success"] = float(task.success().mean())
+            rows.append(m)
+            timelines[mode] = tl
+            if robot.keep:
+                frames[mode], outcomes[mode] = render_snapshots(
+                    task_name, task_cfg, robot.snapshots
+                )
+    finally:
+        for w in workers.values():
+            w.close()
     bar.close()
     out = Path(cfg.out_dir)
     latency = f"inference >= {inference_ms:g} ms" if cfg.clock == "wall" else f"Δ = {cfg.sim_delay}"
