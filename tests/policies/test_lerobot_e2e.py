@@ -159,3 +159,21 @@ def test_pi05_state_projection_is_used_at_inference(trained):
         )
     finally:
         proj.load_state_dict(saved)
+
+
+@pytest.mark.parametrize("mode", ["vlash", "rtc"])
+def test_vlash_run_dry_run_on_the_simulated_robot(trained, tmp_path, mode):
+    """`vlash run --dry_run` deploys the trained checkpoint (offsets from the checkpoint) on
+    the simulated LeRobot robot: it infers, sends nothing, and disconnects."""
+    from tests.deploy.helpers import run_cli
+
+    kind, _, _, _, exported = trained
+    with tiny_gemma(kind):
+        rc, report, robot = run_cli(
+            exported, tmp_path, "--dry_run=true", f"--mode={mode}", "--execution_horizon=2"
+        )
+    assert rc == 0 and report["metrics"]["inferences"] >= 2
+    assert report["counters"]["sent_to_robot"] == 0 and robot.sent == []
+    assert not robot.is_connected
+    if mode == "vlash":
+        assert {i["offset"] for i in report["inferences"]} <= {0, 1, 2}
