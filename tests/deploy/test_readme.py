@@ -1,0 +1,33 @@
+"""The README's no-hardware `vlash run` commands, run as written."""
+
+from __future__ import annotations
+
+import re
+import shlex
+from pathlib import Path
+
+from vlash import cli
+from vlash.sim.lerobot_robot import VlashSimRobot
+
+ROOT = Path(__file__).resolve().parents[2]
+
+
+def readme_sim_commands() -> list[str]:
+    text = (ROOT / "README.md").read_text()
+    section = text.split("## Deploy on a robot", 1)[1].split("\n## ", 1)[0]
+    blocks = re.findall(r"```bash\n(.*?)```", section, flags=re.S)
+    (block,) = [b for b in blocks if "--robot.type=vlash_sim" in b]
+    return [line for line in block.splitlines() if line.startswith("vlash ")]
+
+
+def test_readme_no_hardware_commands_run_as_written(tmp_path, monkeypatch, capsys):
+    commands = readme_sim_commands()
+    assert [c.split()[1] for c in commands] == ["train", "run"]
+    (tmp_path / "configs").symlink_to(ROOT / "configs")
+    monkeypatch.chdir(tmp_path)
+    for command in commands:
+        assert cli.main(shlex.split(command)[1:]) == 0, command
+    out = capsys.readouterr().out
+    assert "vlash run: completed (duration)" in out
+    robot = VlashSimRobot.last
+    assert not robot.is_connected and robot.sent[-1] == robot.last_joints
