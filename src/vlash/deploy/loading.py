@@ -106,7 +106,11 @@ class PolicyFactory:
             torch.set_num_threads(threads)
         if src.vlash_checkpoint:
             _, allowed = pretrained.REGISTRY.get(src.policy_type, (None, ()))
-            wanted = {"device": self.device, "num_steps": self.num_steps, "seed": self.seed}
+            wanted: dict[str, Any] = {
+                "device": self.device,
+                "num_steps": self.num_steps,
+                "seed": self.seed,
+            }
             overrides = {k: v for k, v in wanted.items() if k in allowed and v is not None}
             if self.device != "cpu" and "device" not in allowed:
                 raise ValueError(
