@@ -18,10 +18,12 @@ from __future__ import annotations
 import dataclasses
 import logging
 import math
+import os
 import sys
 import time
 from collections.abc import Sequence
 from dataclasses import dataclass, field
+from pathlib import Path
 from typing import Any, Literal
 
 import numpy as np
@@ -290,16 +292,29 @@ def _report(cfg: RunConfig, source: PolicySource, result: RunResult, fps: float)
     }
 
 
+def process_age_s() -> float | None:
+    """Seconds since this process started (Linux /proc; None elsewhere): the start-up time
+    of the command includes the interpreter and the imports before `main`."""
+    try:
+        fields = Path("/proc/self/stat").read_text().rsplit(")", 1)[1].split()
+        uptime = float(Path("/proc/uptime").read_text().split()[0])
+        return max(0.0, uptime - int(fields[19]) / os.sysconf("SC_CLK_TCK"))
+    except (OSError, ValueError, IndexError):
+        return None
+
+
 def _summary(result: RunResult) -> str:
     m = result.report.get("metrics") or {}
     c = result.counters
     offsets = sorted({i["offset"] for i in result.report["inferences"] if i["offset"] is not None})
     first = result.first_action_s
+    since = result.report.get("first_action_since_process_start_s")
     lines = [
         f"vlash run: {result.status}" + (f" ({result.stop_reason})" if result.stop_reason else ""),
         f"  ticks {m.get('ticks', 0)}, inferences {m.get('inferences', 0)}, actions "
         f"{c['actions']} ({c['sent_to_robot']} sent), stalls {m.get('stall_ticks', 0)}",
-        f"  first action {'-' if first is None else f'{first:.2f} s'} after the command; "
+        f"  first action {'-' if first is None else f'{first:.2f} s'} after `main` "
+        f"({'-' if since is None else f'{since:.2f} s'} after the process started); "
         f"latency mean {_fmt(m.get('latency_ms_mean'))} ms; delay max "
         f"{m.get('delay_ticks_max', '-')} ticks; offsets used {offsets or '-'}",
         f"  faults: frames reused {c['reused_frames']}, camera out {c['frames_out']} ticks "
@@ -324,6 +339,7 @@ def parse(argv: Sequence[str]) -> RunConfig:
 def main(argv: Sequence[str] | None = None) -> int:
     """`vlash run [--config_path=FILE.yaml] [--a.b=c ...]`; returns the exit status."""
     t0 = time.perf_counter()
+    age = process_age_s()
     if not logging.getLogger().handlers:
         logging.basicConfig(
             level=logging.INFO, format="%(asctime)s %(levelname)s %(name)s: %(message)s"
@@ -336,6 +352,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     except (FeatureMismatchError, ValueError, FileNotFoundError, DisplayUnavailableError) as e:
         print(f"vlash run: error: {e}", file=sys.stderr)
         return 2
+    if age is not None and result.first_action_s is not None:
+        result.report["first_action_since_process_start_s"] = age + result.first_action_s
     print(_summary(result))
     if cfg.json:
         from vlash.report import write_json
