@@ -11,6 +11,7 @@ driving the robot state feature of the same name).
 
 from __future__ import annotations
 
+import logging
 import os
 from dataclasses import dataclass
 from pathlib import Path
@@ -19,6 +20,8 @@ from typing import Any
 from vlash.core.action_space import ActionSpace
 from vlash.deploy.features import PolicyFeatures, policy_features, read_config
 from vlash.policies import pretrained
+
+log = logging.getLogger(__name__)
 
 
 @dataclass(frozen=True)
@@ -112,9 +115,12 @@ class PolicyFactory:
                 "seed": self.seed,
             }
             overrides = {k: v for k, v in wanted.items() if k in allowed and v is not None}
-            if self.device != "cpu" and "device" not in allowed:
-                raise ValueError(
-                    f"a {src.policy_type} checkpoint cannot be moved to {self.device!r} here"
+            if "device" not in allowed and self.device != "cpu":
+                log.warning(
+                    "%s checkpoints load on the device of their own config (LeRobot's "
+                    "from_pretrained); --policy.device=%s is not applied here",
+                    src.policy_type,
+                    self.device,
                 )
             policy, _ = pretrained.load(src.path, **overrides)
             return policy
