@@ -103,3 +103,29 @@ def test_max_offset_too_large_for_lerobot_episodes(lerobot_root):
     src = offsets.LeRobotSource.from_repo("local/tiny", root=str(lerobot_root))
     with pytest.raises(ValueError, match="shortest episode"):
         offsets.OffsetDataset(src, offsets.OffsetConfig(max_offset=5, horizon=2))
+
+
+def test_stats_carry_lerobots_quantiles(lerobot_root):
+    """LeRobot's QUANTILES / QUANTILE10 normalizations read q01/q99 and q10/q90: the source
+    hands over the dataset's own statistics, quantiles included."""
+    src = offsets.LeRobotSource.from_repo("local/tiny", root=str(lerobot_root))
+    stats = src.stats()
+    meta = src.dataset.meta.stats
+    for key in (features.STATE, features.ACTION):
+        assert set(offsets.STAT_KEYS) <= set(stats[key])
+        for k in ("q01", "q10", "q50", "q90", "q99", "mean"):
+            np.testing.assert_allclose(stats[key][k], np.asarray(meta[key][k], dtype=np.float64))
+
+
+def test_missing_quantiles_are_computed_from_the_column(lerobot_root):
+    src = offsets.LeRobotSource.from_repo("local/tiny", root=str(lerobot_root))
+    src.dataset.meta.stats = {
+        k: {s: v for s, v in d.items() if not s.startswith("q")}
+        for k, d in src.dataset.meta.stats.items()
+    }
+    q = src.stats()[features.STATE]
+    col = src.state.double().numpy()
+    np.testing.assert_allclose(q["q01"], np.quantile(col, 0.01, axis=0))
+    np.testing.assert_allclose(q["q99"], np.quantile(col, 0.99, axis=0))
+    traj = offsets.TrajectorySource([offsets.Trajectory(col, col)]).stats()[features.STATE]
+    np.testing.assert_allclose(traj["q90"], np.quantile(col, 0.9, axis=0))

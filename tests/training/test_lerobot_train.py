@@ -88,3 +88,77 @@ def test_train_smolvla_from_a_lerobot_checkpoint(tmp_path):
     assert isinstance(loaded, la.LeRobotChunkPolicy) and loaded.horizon == 4
     assert loaded.action_space == meta.action_space == ActionSpace.absolute(2)
     assert loaded.infer(obs).shape == (3, 4, 2)
+
+
+def _tiny_lerobot_dataset(root, episodes=3, length=10):
+    """A LeRobotDataset v3.0 (state, action, a 32x32 camera, tasks) built offline; its stats
+    are LeRobot's own (quantiles included)."""
+    import numpy as np
+    from lerobot.datasets.lerobot_dataset import LeRobotDataset
+
+    feats = {
+        "observation.state": {"dtype": "float32", "shape": (2,), "names": None},
+        "action": {"dtype": "float32", "shape": (2,), "names": None},
+        "observation.images.top": {
+            "dtype": "image", "shape": (32, 32, 3), "names": ["height", "width", "channels"],
+        },
+    }  # fmt: skip
+    ds = LeRobotDataset.create("local/tiny", fps=10, features=feats, root=root, use_videos=False)
+    rng = np.random.default_rng(0)
+    for _ in range(episodes):
+        for _ in range(length):
+            ds.add_frame(
+                {
+                    "observation.state": rng.uniform(-1, 1, 2).astype(np.float32),
+                    "action": rng.uniform(-1, 1, 2).astype(np.float32),
+                    "observation.images.top": rng.integers(0, 255, (32, 32, 3), dtype=np.uint8),
+                    "task": "reach the red target",
+                }
+            )
+        ds.save_episode()
+    ds.finalize()
+
+
+def test_pi05_async_config_trains_at_tiny_size(tmp_path):
+    """configs/train/pi05_async.yaml (shared observation, quantile normalization, the state
+    projection) trains on its first batches, with only the sizes and paths overridden."""
+    from pathlib import Path
+
+    from tests.policies.tiny_lerobot import tiny_gemma, write_checkpoint
+    from vlash.training import cli
+
+    _tiny_lerobot_dataset(tmp_path / "data")
+    ckpt = write_checkpoint("pi05", tmp_path / "base", horizon=4)
+    config = Path(__file__).parents[2] / "configs/train/pi05_async.yaml"
+    cfg = cli.parse(
+        [
+            str(config),
+            "--dataset.repo_id=local/tiny",
+            f"--dataset.root={tmp_path / 'data'}",
+            f"--policy.pretrained_path={ckpt}",
+            "--policy.horizon=4",
+            "--steps=2",
+            "--batch_size=2",
+            "--save_every=2",
+            "--cpu=true",
+            "--progress=false",
+            f"--output_dir={tmp_path / 'out'}",
+        ]
+    )
+    assert cfg.dataset.shared_observation and cfg.policy.pi05_state_projection
+    with tiny_gemma("pi05"):
+        res = trainer.train(cfg)
+        loaded, meta = pretrained.load(tmp_path / "out")
+    assert len(res.losses) == 2 and all(torch.isfinite(torch.tensor(res.losses)))
+    assert meta.trained_offsets == (0, 1, 2, 3) and loaded.state_projection is not None
+    # every branch's offset state went through LeRobot's QUANTILES normalization (q01/q99)
+    import numpy as np
+
+    ds = trainer.build_dataset(cfg)
+    batch = ds.batch(np.arange(2))
+    x = res.module.inputs(batch)
+    q = ds.stats()["observation.state"]
+    q01, q99 = (torch.as_tensor(q[k]).float() for k in ("q01", "q99"))
+    expected = 2 * (batch["observation.state"] - q01) / (q99 - q01) - 1
+    assert x["state"].shape == (2, 4, 8)
+    torch.testing.assert_close(x["state"][..., :2], expected, rtol=1e-5, atol=1e-5)
