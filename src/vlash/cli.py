@@ -22,6 +22,7 @@ BENCHES = {
     "delays": "vlash.bench.delays",
     "gpu": "vlash.bench.gpu",
     "reaction": "vlash.bench.reaction",
+    "rtc": "vlash.bench.rtc",
 }
 
 
