@@ -4,6 +4,7 @@ which state each inference saw (H=8, K=4, Δ=2 unless stated)."""
 import numpy as np
 import pytest
 
+from vlash.core import features
 from vlash.runtime.clock import SimClock
 from vlash.runtime.engine import Engine, EngineConfig
 from vlash.runtime.workers import SimulatedDelayWorker
@@ -173,3 +174,24 @@ def test_user_roll_forward_function_is_what_the_policy_sees():
     eng.run(12)
     assert seen == [2, 2]
     assert [float(s[0, 0]) for s, _ in policy.calls] == [0.0, 2.0 + 20.0, 6.0 + 20.0]
+
+
+class ObservedStateRecorder(UnitStepPolicy):
+    """Records the measured state the engine keeps beside a rolled-forward one."""
+
+    def __init__(self):
+        super().__init__()
+        self.observed = []
+
+    def infer(self, observation, rtc=None):
+        self.observed.append(observation.get(features.OBSERVED_STATE))
+        return super().infer(observation, rtc)
+
+
+def test_the_measured_state_travels_beside_a_rolled_forward_one():
+    _, pol, _ = run("vlash", ObservedStateRecorder())
+    # calls 1, 2 were conditioned on 4, 8 (rolled forward) while the robot measured 2, 6
+    assert pol.observed[0] is None
+    assert [float(o[0, 0]) for o in pol.observed[1:]] == [2.0, 6.0]
+    _, pol_n, _ = run("naive", ObservedStateRecorder())
+    assert pol_n.observed == [None, None, None]

@@ -258,10 +258,10 @@ def load_policy(
 STATE_PROJECTION_FILE = "vlash_state_projection.safetensors"
 """pi0.5's state projection, written beside LeRobot's checkpoint files by the vlash trainer."""
 
-OBSERVED_STATE = "observation.state_observed"
-"""Optional observation key for pi0.5 with a state projection: the state measured with the
-images (the prompt carries it, as in training), while ``observation.state`` is the one the
-engine conditions on (rolled forward); without it the prompt carries ``observation.state``."""
+OBSERVED_STATE = _features.OBSERVED_STATE
+"""For pi0.5 with a state projection: the state measured with the images (the prompt carries
+it, as in training), while ``observation.state`` is the one the engine conditions on (rolled
+forward); without it the prompt carries ``observation.state``."""
 
 
 def processor_step(pipeline: Any, name: str) -> Any:

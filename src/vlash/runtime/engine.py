@@ -259,10 +259,13 @@ class Engine:
         self, view: SchedulerView, state: np.ndarray, obs: dict
     ) -> tuple[Conditioning, dict]:
         """The mode's conditioning and the observation handed to the policy (the state
-        replaced by the one the mode chose). This is all VLASH adds to an inference call."""
+        replaced by the one the mode chose, the measured one kept beside it when they differ).
+        This is all VLASH adds to an inference call."""
         cond = self.mode.condition(view, state, self.estimator, obs)
         policy_obs = dict(obs)
         policy_obs[features.STATE] = cond.state.astype(np.float32)
+        if cond.pending > 0:
+            policy_obs[features.OBSERVED_STATE] = state.astype(np.float32)
         return cond, policy_obs
 
     # ---------------------------------------------------------------------------------
