@@ -22,7 +22,8 @@ On a tick grid the formulas quantize: an inference whose observation is taken at
 lands at the first tick after capture + L, i.e. Δ = floor(L / P) + 1 ticks later (P the
 control period), so the worst case is D + 2ΔP (Sync) and 2ΔP (async) for an event just
 after a capture; both the paper's continuous formulas and these tick-aware ones are
-reported. Events during which the control loop itself stalled (a tick over two periods
+reported (the tick-aware one also at the largest Δ a run saw: the tiny model's latency
+varies, and VLASH's hand-over follows its delay estimate, the max over recent delays). Events during which the control loop itself stalled (a tick over two periods
 late: the process descheduled on a loaded machine) are excluded and counted. Each
 inference is also broken into stages (capture -> dispatch -> the policy's
 own preprocess / inference / postprocess -> first executed action), p50 / p99.
@@ -86,6 +87,12 @@ def formulas(mode: ModeName, latency_s: float, period_s: float, k: int) -> dict[
         "formula_mean_ms_ticks": tick_mean * 1e3,
         "formula_delay_ticks": delay_ticks(latency_s, period_s),
     }
+
+
+def tick_max_ms(mode: ModeName, delay: int, period_s: float, k: int) -> float:
+    """The tick-aware max reaction (ms) for a given Δ in ticks: (K + 2Δ)P for Sync, 2ΔP
+    for async back to back."""
+    return ((k if mode == "sync" else 0) + 2 * delay) * period_s * 1e3
 
 
 def paper_table(fps: float = 50.0, k: int = 25) -> dict[str, dict[str, float]]:
@@ -392,6 +399,7 @@ def summarize(
     basis = latency_ms / 1e3 if latency_ms is not None else l_p50
     f = formulas(mode, basis, period, cfg.execution_horizon)
     delays = Counter(r.delay_ticks for r in done)
+    worst = max((d for d in delays if d is not None), default=int(f["formula_delay_ticks"]))
     m = tl.metrics()
     row: dict[str, Any] = {
         "mode": mode,
@@ -401,6 +409,9 @@ def summarize(
         "latency_ms_measured_p50": l_p50 * 1e3,
         "latency_ms_measured_max": max(measured_l) * 1e3 if measured_l else None,
         "delay_ticks": {str(k): v for k, v in sorted(delays.items()) if k is not None},
+        "delay_estimate_ticks": {
+            str(k): v for k, v in sorted(Counter(r.delay_estimate for r in done).items())
+        },
         "events": len(react),
         "events_unreacted": len(timed.event_times_s) - len(measured),
         "events_disturbed": len(disturbed),
@@ -409,6 +420,9 @@ def summarize(
         "mean_reaction_ms": float(np.mean(react)) * 1e3 if react else None,
         "p99_reaction_ms": float(np.percentile(react, 99)) * 1e3 if react else None,
         **f,
+        "formula_max_ms_ticks_at_max_delay": tick_max_ms(
+            mode, worst, period, cfg.execution_horizon
+        ),
         "inferences": m["inferences"],
         "jitter_p99_ms": m["jitter_p99_ms"],
         "overruns": m["overruns"],
@@ -566,6 +580,7 @@ COLUMNS = [
     ("mean_reaction_ms", "mean ms"),
     ("formula_max_ms", "D+2L / 2L"),
     ("formula_max_ms_ticks", "tick formula"),
+    ("formula_max_ms_ticks_at_max_delay", "at max Δ"),
     ("formula_mean_ms_ticks", "tick mean"),
     ("jitter_p99_ms", "jitter p99"),
     ("overruns", "overruns"),
