@@ -4,6 +4,7 @@ While the next chunk is inferred, the robot still executes the actions pending f
 current chunk. Those actions are known, so the state at which the new chunk starts
 executing is too: for delta dims it is the current state plus the pending deltas, for
 absolute dims it is the last pending command. State dims that no action drives are kept.
+Actions are first put in state units by the action space (``scale · clip(a, low, high)``).
 
     tick:     t        t+1       ...   t+Δ
     robot:    s_t -a_t-> s_t+1 -a_t+1-> ... s_t+Δ   <- the new chunk starts here
@@ -38,6 +39,7 @@ def rollforward(state: np.ndarray, pending: np.ndarray, space: ActionSpace) -> n
     out = state.copy()
     if pending.shape[-2] == 0:
         return out
+    pending = space.applied(pending)
     if space.identity_map:  # the common case, without fancy indexing
         return state + pending.sum(axis=-2) if space.is_delta else pending[..., -1, :].copy()
     d_state, d_src, a_state, a_src = space.rollforward_index
@@ -69,7 +71,12 @@ class ActionRollForward:
 
 
 class FunctionRollForward:
-    """Wrap a user function `fn(state, pending, observation) -> state` and check its output."""
+    """Wrap a user function `fn(state, pending, observation) -> state` and check its output.
+
+    Pass it as the engine's ``estimator=`` when the action space's units cannot express the
+    robot's response (a learned dynamics model, a simulator copy). The roll-forward monitor
+    (`vlash.runtime.monitor`) checks it at run time like the default one.
+    """
 
     def __init__(self, fn: Callable[[np.ndarray, np.ndarray, Mapping[str, Any]], np.ndarray]):
         self.fn = fn

@@ -1,0 +1,64 @@
+"""ActionSpace units: scale, bounds, effort dims and hold values, and the roll-forward over them."""
+
+import numpy as np
+import pytest
+
+from vlash.core.action_space import ActionSpace
+from vlash.core.rollforward import rollforward
+
+
+def test_default_space_is_unitless_and_rolls_exactly_as_before():
+    space = ActionSpace.delta(3)
+    assert not space.has_units and space.scale is None and space.hold is None
+    rng = np.random.default_rng(0)
+    s, p = rng.normal(size=(4, 3)), rng.normal(size=(4, 5, 3))
+    np.testing.assert_array_equal(rollforward(s, p, space), s + p.sum(axis=-2))
+    assert space.applied(p) is p
+
+
+def test_scaled_clipped_delta_rollforward():
+    # 0.01 m per action unit, actions clipped to [-1, 1]: the plain sum is 100x too far
+    space = ActionSpace.delta(2, scale=0.01, low=-1.0, high=1.0)
+    s = np.array([[0.5, 0.5]])
+    pending = np.array([[[0.5, 3.0], [0.5, -0.2]]])
+    np.testing.assert_allclose(rollforward(s, pending, space), [[0.51, 0.508]])
+
+
+def test_scale_applies_to_absolute_last_command():
+    space = ActionSpace.absolute(1, scale=2.0, high=1.0)
+    np.testing.assert_allclose(
+        rollforward(np.zeros((1, 1)), np.array([[[0.3], [5.0]]]), space), [[2.0]]
+    )
+
+
+def test_effort_dim_moves_no_state_and_is_kept():
+    # [dx, dy, dz, gripper effort]; state [x, y, z, finger width]
+    space = ActionSpace.delta(4, effort=(3,), scale=(0.01, 0.01, 0.01, 1.0), low=-1, high=1)
+    assert space.kinds == ("delta", "delta", "delta", "effort")
+    assert space.state_source == (0, 1, 2, None)
+    s = np.array([[0.0, 0.0, 0.0, 0.04]])
+    pending = np.ones((1, 3, 4))
+    np.testing.assert_allclose(rollforward(s, pending, space), [[0.03, 0.03, 0.03, 0.04]])
+
+
+def test_hold_values_per_dim():
+    space = ActionSpace.delta(2, effort=(1,), hold=(None, -1.0))
+    state = np.zeros((2, 2))
+    np.testing.assert_array_equal(space.hold_action(state, None), [[0, -1], [0, -1]])
+    # after a command, the effort dim repeats it (a grasp is kept), the delta dim holds 0
+    np.testing.assert_array_equal(
+        space.hold_action(state, np.array([[0.3, 0.7]] * 2)), [[0, 0.7]] * 2
+    )
+    absolute = ActionSpace.absolute(1, scale=0.5)
+    np.testing.assert_allclose(absolute.hold_action(np.array([[1.0]]), None), [[2.0]])
+
+
+def test_unit_errors_are_clear():
+    with pytest.raises(ValueError, match="scale has 1 entries"):
+        ActionSpace.delta(2, scale=(1.0,))
+    with pytest.raises(ValueError, match="non-zero"):
+        ActionSpace.delta(1, scale=0.0)
+    with pytest.raises(ValueError, match="exceeds high"):
+        ActionSpace.delta(1, low=1.0, high=-1.0)
+    with pytest.raises(ValueError, match="unknown action kinds"):
+        ActionSpace(kinds=("torque",), state_dim=1, state_source=(0,))  # type: ignore[arg-type]
