@@ -81,9 +81,12 @@ class ActionSpace:
                 )
         if self.scale is not None and not all(math.isfinite(v) and v != 0 for v in self.scale):
             raise ValueError(f"scale must be finite and non-zero, got {list(self.scale)}")
-        if self.low is not None and self.high is not None:
-            if any(lo > hi for lo, hi in zip(self.low, self.high, strict=True)):
-                raise ValueError(f"low {list(self.low)} exceeds high {list(self.high)}")
+        if (
+            self.low is not None
+            and self.high is not None
+            and any(lo > hi for lo, hi in zip(self.low, self.high, strict=True))
+        ):
+            raise ValueError(f"low {list(self.low)} exceeds high {list(self.high)}")
         if len(self.state_source) != self.state_dim:
             raise ValueError(
                 f"state_source has {len(self.state_source)} entries, expected state_dim={self.state_dim}"

@@ -51,6 +51,7 @@ from vlash.runtime.modes import (
     Trigger,
     make_mode,
 )
+from vlash.runtime.monitor import MonitorConfig, RollForwardMonitor
 from vlash.runtime.timeline import InferenceRecord, StallReason, Timeline
 
 log = logging.getLogger(__name__)
@@ -88,6 +89,10 @@ class EngineConfig:
     """A policy that raises is retried (a new inference on the next observation) up to N
     consecutive times, the robot holding meanwhile; then the run stops with InferenceError."""
     record_states: bool = True
+    monitor: MonitorConfig = MonitorConfig()
+    """The roll-forward monitor (`vlash.runtime.monitor`): each rolled-forward state is
+    compared with the state the robot reports at the tick it was predicted for; a large
+    error warns (strict: stops the run with RollForwardError)."""
 
     def __post_init__(self) -> None:
         checks = [
@@ -146,6 +151,7 @@ class _Run:
     """Inferences landed so far (the first `latency_warmup` are not measured)."""
     failures: int = 0
     """Consecutive inferences that raised (reset by a successful one)."""
+    monitor: RollForwardMonitor | None = None
 
 
 class Engine:
@@ -290,6 +296,8 @@ class Engine:
             measured=deque(maxlen=cfg.latency_window),
         )
         self.timeline = run.timeline
+        run.monitor = RollForwardMonitor(cfg.monitor, self.space, run.timeline)
+        episodic = self.robot if isinstance(self.robot, Episodic) else None
         self.robot.reset(seed=seed)
         self.clock.start()
         try:
@@ -303,6 +311,9 @@ class Engine:
                 run.captured_s = time.perf_counter()
                 run.timeline.capture_s.append(run.captured_s - t_obs)
                 state = self._validate_state(obs, tick)
+                run.monitor.observe(
+                    tick, state, None if episodic is None else ~np.asarray(episodic.done())
+                )
                 self._land(run, tick)
                 self._check_timeout(run)
                 self._maybe_start(run, tick, t_now, state, obs)
@@ -426,6 +437,8 @@ class Engine:
                 "inference %d: trained offset %d chosen for the delay estimate", run.next_id, offset
             )
         run.timeline.inferences.append(rec)
+        if run.monitor is not None:
+            run.monitor.expect(run.next_id, tick, cond.pending, cond.state, state)
         rec.capture_s = run.timeline.capture_s[-1] if run.timeline.capture_s else None
         run.in_flight = _InFlight(
             run.next_id, tick, time.perf_counter(), cond.handover_tick, rec, run.captured_s

@@ -75,6 +75,38 @@ class InferenceRecord:
 
 
 @dataclass
+class RollForwardCheck:
+    """The roll-forward monitor's comparison for one chunk (`vlash.runtime.monitor`): at the
+    tick the chunk was planned to start, the state it was conditioned on vs the state the
+    robot reported."""
+
+    request_id: int
+    start_tick: int
+    """The tick the inference started (and the roll-forward began)."""
+    tick: int
+    """start_tick + pending: the tick the rolled-forward state predicts."""
+    error: np.ndarray
+    """[B, S] reported - predicted state."""
+    motion: np.ndarray
+    """[B, S] reported state - the state measured at start_tick (what no roll-forward errs by)."""
+    active: np.ndarray
+    """[B] envs counted (an env whose episode ended in between is not)."""
+
+
+def rollforward_relative_error(
+    checks: list[RollForwardCheck], atol: float = 1e-6
+) -> np.ndarray | None:
+    """Per state dim, rms(error) / (rms(motion) + atol) over `checks` and their active envs:
+    0 is a perfect roll-forward, 1 is as wrong as not rolling forward at all. None: no checks."""
+    errs = [c.error[c.active] for c in checks if c.active.any()]
+    if not errs:
+        return None
+    err = np.concatenate(errs)
+    motion = np.concatenate([c.motion[c.active] for c in checks if c.active.any()])
+    return np.sqrt(np.mean(err**2, axis=0)) / (np.sqrt(np.mean(motion**2, axis=0)) + atol)
+
+
+@dataclass
 class Timeline:
     mode: str
     period_s: float
@@ -97,6 +129,12 @@ class Timeline:
     failed_inferences: int = 0
     """Inferences whose policy call raised and that were retried (EngineConfig.inference_retries)."""
     overruns: int = 0
+    rollforward_checks: list[RollForwardCheck] = field(default_factory=list)
+    """One per rolled-forward chunk whose predicted tick was reached (the monitor)."""
+    rollforward_dims: tuple[int, ...] = ()
+    """The state dims the monitor judges (those the roll-forward predicts)."""
+    rollforward_warning: str | None = None
+    """Set when the monitor found the roll-forward off (first occurrence)."""
 
     def record_tick(
         self,
@@ -214,6 +252,8 @@ class Timeline:
         react = self.reaction_ticks()
         jitter = self.jitter_ms()
         stalls = self.stall_ticks()
+        rel = rollforward_relative_error(self.rollforward_checks)
+        judged = [float(rel[j]) for j in self.rollforward_dims] if rel is not None else []
         return {
             "mode": self.mode,
             "ticks": len(self.ticks),
@@ -236,6 +276,10 @@ class Timeline:
             "failed_inferences": self.failed_inferences,
             "offset_out_of_range": sum(1 for r in self.inferences if r.offset_report),
             "overruns": self.overruns,
+            "rollforward_checks": len(self.rollforward_checks),
+            "rollforward_rel_error": None if rel is None else [float(v) for v in rel],
+            "rollforward_rel_error_max": max(judged) if judged else None,
+            "rollforward_warning": self.rollforward_warning,
             "stopped": self.stopped,
         }
 
