@@ -203,3 +203,64 @@ def test_lerobot_rename_map_and_delta_dims_sent_as_targets(tmp_path):
     undriven = ActionSpace(kinds=("delta", "absolute"), state_dim=2, state_source=(None, 1))
     with pytest.raises(ValueError, match="drive no state dim"):
         LeRobotRobot(arm, action_space=undriven)
+
+
+class _GoalEnv(gym.Env):
+    """A gymnasium-robotics-like goal env: state under "observation", a camera, nested dicts."""
+
+    action_space = gym.spaces.Box(-1, 1, (2,))
+
+    def reset(self, seed=None, options=None):
+        return self._obs(), {"is_success": False}
+
+    def _obs(self):
+        return {
+            "observation": np.zeros(2),
+            "desired_goal": np.ones(2),
+            "achieved_goal": np.zeros(2),
+            "observation.velocity": np.zeros(2),
+            "pixels": {"top": np.zeros((4, 4, 3), np.uint8)},
+        }
+
+    def step(self, action):
+        return self._obs(), 0.0, False, False, {"is_success": True}
+
+
+def test_gym_key_mapping_explicit_and_never_prefixed_twice():
+    robot = GymRobot(
+        _GoalEnv(), ActionSpace.delta(2), state_key="observation", env_state_key="desired_goal"
+    )
+    robot.reset()
+    obs = robot.get_observation()
+    assert sorted(obs) == [
+        "observation.achieved_goal",
+        features.ENV_STATE,
+        "observation.images.top",
+        features.STATE,
+        "observation.velocity",
+    ]
+    np.testing.assert_array_equal(obs[features.ENV_STATE], [[1.0, 1.0]])
+    robot.send_action(np.zeros((1, 2)))
+    assert robot.success().tolist() == [True]
+
+
+def test_gym_missing_default_state_key_lists_the_env_keys():
+    robot = GymRobot(_GoalEnv(), ActionSpace.delta(2))
+    robot.reset()
+    with pytest.raises(KeyError, match="desired_goal.*state_key"):
+        robot.get_observation()
+
+
+def test_gym_vector_env_is_a_batch():
+    envs = gym.vector.SyncVectorEnv([PointEnv for _ in range(3)])
+    robot = GymRobot(envs, ActionSpace.delta(2))
+    assert robot.num_envs == 3
+    tl = Engine(
+        robot,
+        SimulatedDelayWorker(TrackingPolicy(action_kind="delta", speed=0.1), 1),
+        EngineConfig(mode="vlash", execution_horizon=4),
+        SimClock(),
+    ).run(100)
+    assert len(tl.ticks) == 15 and robot.done().all()
+    assert tl.state_array().shape[1:] == (3, 2)
+    np.testing.assert_allclose(tl.states[-1], [[1.0, -1.0]] * 3, atol=0.11)

@@ -1,12 +1,12 @@
 """Thin adapters that put a gymnasium environment or a LeRobot robot behind `Robot`.
 
-Both are a batch of one. Neither imports its library: they duck-type the objects handed to
+A LeRobot robot is a batch of one; a gymnasium env too, a gymnasium vector env a batch. Neither imports its library: they duck-type the objects handed to
 them, so the runtime imports without gymnasium or LeRobot.
 """
 
 from __future__ import annotations
 
-from collections.abc import Callable, Mapping
+from collections.abc import Callable, Mapping, Sequence
 from typing import Any
 
 import numpy as np
@@ -15,76 +15,193 @@ from vlash.core import features
 from vlash.core.action_space import ActionSpace
 
 
-def _default_gym_obs(obs: Any, state_key: str) -> dict[str, np.ndarray]:
-    if not isinstance(obs, Mapping):
-        return {features.STATE: np.asarray(obs, dtype=np.float64)}
-    if state_key not in obs:
-        raise KeyError(f"gym observation has no {state_key!r}; keys: {sorted(obs)}")
-    out = {features.STATE: np.asarray(obs[state_key], dtype=np.float64)}
-    for k, v in obs.items():
-        if k == state_key:
-            continue
-        v = np.asarray(v)
-        if v.ndim == 3 and v.dtype == np.uint8:
-            out[features.IMAGES_PREFIX + k] = v
-        else:
-            out[f"observation.{k}"] = v
-    return out
+STATE_KEYS = ("agent_pos", "observation.state", "state", "robot_state", "proprio", "qpos")
+"""Keys `GymRobot` looks for, in order, when no `state_key` is given (LeRobot's gym envs use
+agent_pos)."""
+
+
+def _feature_name(key: str) -> str:
+    """A gym observation key as a LeRobot feature name (never prefixed twice)."""
+    if key.startswith("observation."):
+        return key
+    if key == "environment_state":
+        return features.ENV_STATE
+    return f"observation.{key}"
+
+
+def _is_image(v: np.ndarray, batched: bool) -> bool:
+    return v.dtype == np.uint8 and v.ndim == (4 if batched else 3)
+
+
+class GymObsMap:
+    """How a gymnasium observation becomes the policy's observation (LeRobot feature names).
+
+    state_key: the key of the robot state (-> observation.state); None: the first of
+        `STATE_KEYS` present. A non-dict observation is the state itself.
+    env_state_key: key(s) concatenated into observation.environment_state (the world part the
+        roll-forward keeps), e.g. a goal env's ``("desired_goal",)``.
+    image_keys: env key -> camera name (-> observation.images.<name>); None: every uint8
+        H x W x C array, and each entry of a "pixels" dict, under its own name.
+    other keys: under observation.<key> (kept as is when already named observation.*).
+    """
+
+    def __init__(
+        self,
+        state_key: str | None = None,
+        env_state_key: str | Sequence[str] | None = None,
+        image_keys: Mapping[str, str] | None = None,
+    ):
+        self.state_key = state_key
+        self.env_state_keys = (
+            (env_state_key,) if isinstance(env_state_key, str) else tuple(env_state_key or ())
+        )
+        self.image_keys = None if image_keys is None else dict(image_keys)
+
+    def _state_key(self, obs: Mapping[str, Any]) -> str:
+        if self.state_key is not None:
+            if self.state_key not in obs:
+                raise KeyError(
+                    f"gym observation has no {self.state_key!r}; keys: {sorted(obs)}. Pass "
+                    "GymRobot(state_key=...) naming the robot state"
+                )
+            return self.state_key
+        for k in STATE_KEYS:
+            if k in obs:
+                return k
+        raise KeyError(
+            f"gym observation has none of the state keys {list(STATE_KEYS)}; keys: "
+            f"{sorted(obs)}. Pass GymRobot(state_key=...) naming the robot state (and "
+            "env_state_key / image_keys for the rest)"
+        )
+
+    def __call__(self, obs: Any, batched: bool = False) -> dict[str, np.ndarray]:
+        if not isinstance(obs, Mapping):
+            return {features.STATE: np.asarray(obs, dtype=np.float64)}
+        skey = self._state_key(obs)
+        out = {features.STATE: np.asarray(obs[skey], dtype=np.float64)}
+        missing = [k for k in self.env_state_keys if k not in obs]
+        if missing:
+            raise KeyError(f"gym observation has no {missing}; keys: {sorted(obs)}")
+        if self.env_state_keys:
+            lead = out[features.STATE].shape[:1] if batched else ()
+            parts = [np.asarray(obs[k], dtype=np.float64) for k in self.env_state_keys]
+            out[features.ENV_STATE] = np.concatenate([v.reshape(*lead, -1) for v in parts], axis=-1)
+        if self.image_keys is not None:
+            absent = [k for k in self.image_keys if k not in obs]
+            if absent:
+                raise KeyError(f"gym observation has no image key(s) {absent}; keys: {sorted(obs)}")
+        for k, v in obs.items():
+            if k == skey or k in self.env_state_keys:
+                continue
+            if self.image_keys is not None and k in self.image_keys:
+                out[features.IMAGES_PREFIX + self.image_keys[k]] = np.asarray(v)
+            elif k == "pixels" and isinstance(v, Mapping):
+                if self.image_keys is None:
+                    for cam, img in v.items():
+                        out[features.IMAGES_PREFIX + cam] = np.asarray(img)
+            elif isinstance(v, Mapping):
+                continue  # nested non-image groups are not features
+            elif self.image_keys is None and _is_image(np.asarray(v), batched):
+                out[features.IMAGES_PREFIX + k] = np.asarray(v)
+            elif not (self.image_keys is not None and _is_image(np.asarray(v), batched)):
+                out[_feature_name(k)] = np.asarray(v)
+        return out
 
 
 class GymRobot:
-    """A gymnasium.Env as a batch-of-one robot. After the episode ends (terminated or
-    truncated) actions are no longer sent to the env and `done()` is True."""
+    """A gymnasium.Env (a batch of one) or a gymnasium.vector.VectorEnv (a batch of
+    num_envs) as a robot. After an env's episode ends (terminated or truncated) it is done:
+    a single env is no longer stepped; a vector env is (its autoreset is ignored), and
+    `done()` stays True for it. `success()` is True for an env whose info["is_success"] was
+    True at some step of its episode.
+
+    Observations: see `GymObsMap` (state_key / env_state_key / image_keys), or `obs_fn`
+    (the raw observation -> the policy's observation, unbatched for a single env).
+    """
 
     def __init__(
         self,
         env: Any,
         action_space: ActionSpace,
         *,
-        state_key: str = "agent_pos",
+        state_key: str | None = None,
+        env_state_key: str | Sequence[str] | None = None,
+        image_keys: Mapping[str, str] | None = None,
         obs_fn: Callable[[Any], dict[str, np.ndarray]] | None = None,
         task: str | None = None,
     ):
         self.env = env
         self._space = action_space
-        self._obs_fn = obs_fn or (lambda o: _default_gym_obs(o, state_key))
+        self.vector = hasattr(env, "num_envs") and hasattr(env, "single_action_space")
+        self._n = int(env.num_envs) if self.vector else 1
+        obs_map = GymObsMap(state_key, env_state_key, image_keys)
+        self._obs_fn = obs_fn or (lambda o: obs_map(o, self.vector))
         self.task = task
         self._obs: Any = None
-        self._done = False
-        self.total_reward = 0.0
+        self._done = np.zeros(self._n, dtype=bool)
+        self._success = np.zeros(self._n, dtype=bool)
+        self.rewards = np.zeros(self._n)
         self.last_info: dict = {}
 
     @property
     def num_envs(self) -> int:
-        return 1
+        return self._n
 
     @property
     def action_space(self) -> ActionSpace:
         return self._space
 
+    @property
+    def total_reward(self) -> float:
+        """The episode's return (the sum over envs for a vector env)."""
+        return float(self.rewards.sum())
+
     def reset(self, seed: int | None = None) -> None:
         self._obs, self.last_info = self.env.reset(seed=seed)
-        self._done = False
-        self.total_reward = 0.0
+        self._done[:] = False
+        self._success[:] = False
+        self.rewards[:] = 0.0
+        self._note_success(self.last_info, ~self._done)
 
     def get_observation(self) -> dict[str, Any]:
         if self._obs is None:
             raise RuntimeError("GymRobot.get_observation() before reset()")
-        out: dict[str, Any] = {k: np.asarray(v)[None] for k, v in self._obs_fn(self._obs).items()}
+        conv = self._obs_fn(self._obs)
+        out: dict[str, Any] = {
+            k: np.asarray(v) if self.vector else np.asarray(v)[None] for k, v in conv.items()
+        }
         if self.task is not None:
-            out[features.TASK] = [self.task]
+            out[features.TASK] = [self.task] * self._n
         return out
 
-    def send_action(self, action: np.ndarray) -> None:
-        if self._done:
+    def _note_success(self, info: Mapping[str, Any], active: np.ndarray) -> None:
+        if "is_success" not in info:
             return
-        a = np.asarray(action)[0].astype(np.float32)
-        self._obs, reward, terminated, truncated, self.last_info = self.env.step(a)
-        self.total_reward += float(reward)
-        self._done = bool(terminated or truncated)
+        flag = np.asarray(info["is_success"], dtype=bool).reshape(-1)
+        if "_is_success" in info:  # a vector env's mask of envs that reported it
+            flag = flag & np.asarray(info["_is_success"], dtype=bool).reshape(-1)
+        self._success |= np.broadcast_to(flag, (self._n,)) & active
+
+    def send_action(self, action: np.ndarray) -> None:
+        if self._done.all():
+            return
+        a = np.asarray(action).astype(np.float32)
+        active = ~self._done
+        if self.vector:
+            self._obs, reward, terminated, truncated, self.last_info = self.env.step(a)
+        else:
+            self._obs, reward, terminated, truncated, self.last_info = self.env.step(a[0])
+        self.rewards += np.where(active, np.asarray(reward, dtype=np.float64).reshape(-1), 0.0)
+        self._note_success(self.last_info, active)
+        self._done |= np.asarray(terminated, dtype=bool).reshape(-1) | np.asarray(
+            truncated, dtype=bool
+        ).reshape(-1)
 
     def done(self) -> np.ndarray:
-        return np.array([self._done])
+        return self._done.copy()
+
+    def success(self) -> np.ndarray:
+        return self._success.copy()
 
 
 class LeRobotRobot:
