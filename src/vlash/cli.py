@@ -9,6 +9,8 @@ vlash bench gpu [--json FILE]         full-size pi0.5 / SmolVLA latency and fine
 vlash bench reaction [--quick] [--json FILE]  reaction latency per mode, measured (wall clock)
 vlash train CONFIG.yaml [--a.b=c ...] fine-tune with offsets
 vlash run --robot.type=... --policy.path=... [--a.b=c ...]  deploy on a LeRobot robot
+vlash serve --policy.path=... [--host=127.0.0.1] [--port=8765]  serve a policy (run --server=HOST:PORT)
+vlash bench serve [--quick] [--json FILE]  remote inference vs LeRobot's gRPC stack (loopback)
 """
 
 from __future__ import annotations
@@ -23,6 +25,7 @@ BENCHES = {
     "gpu": "vlash.bench.gpu",
     "reaction": "vlash.bench.reaction",
     "rtc": "vlash.bench.rtc",
+    "serve": "vlash.bench.serve",
 }
 
 
@@ -67,7 +70,13 @@ def _run(argv: list[str]) -> int:
     return deploy_run.main(argv)
 
 
-COMMANDS = {"demo": _demo, "bench": _bench, "train": _train, "run": _run}
+def _serve(argv: list[str]) -> int:
+    from vlash.serve import command
+
+    return command.main(argv)
+
+
+COMMANDS = {"demo": _demo, "bench": _bench, "train": _train, "run": _run, "serve": _serve}
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -121,6 +121,15 @@ class RunConfig:
     latency_warmup: int = 1
     """Measured inferences left out of the estimate (the first calls include warm-up)."""
     faults: FaultConfig = field(default_factory=FaultConfig)
+    server: str | None = None
+    """HOST:PORT of a `vlash serve`: the policy runs there (--policy.path is then unused);
+    its token, if it needs one, is read from VLASH_SERVE_TOKEN."""
+    server_ca: str | None = None
+    """A CA / certificate file: connect to --server over TLS, verifying it with this."""
+    server_jpeg: int | None = None
+    """Send camera frames as JPEG of this quality (1-100; None: raw uint8, lossless)."""
+    server_reconnect_s: float = 10.0
+    """A lost server is reconnected for this long (the robot holding), then the run stops."""
     seed: int | None = None
     json: str | None = None
     """Write the run report (metrics, per-inference delay estimates and offsets) here."""
@@ -138,6 +147,8 @@ class RunConfig:
             raise ValueError(f"quantize must be >= 1, got {self.quantize}")
         if self.execution_horizon < 1:
             raise ValueError(f"execution_horizon must be >= 1, got {self.execution_horizon}")
+        if self.server_jpeg is not None and not 1 <= self.server_jpeg <= 100:
+            raise ValueError(f"server_jpeg must be in [1, 100], got {self.server_jpeg}")
 
     def control_fps(self) -> float:
         if self.fps is not None:

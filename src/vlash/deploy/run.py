@@ -65,6 +65,43 @@ class RunResult:
 # ---- building -------------------------------------------------------------------------
 
 
+def connect_server(cfg: RunConfig) -> Any:
+    """The RemoteWorker for ``--server=HOST:PORT`` (handshake done: the policy's metadata)."""
+    import ssl
+
+    from vlash.runtime.remote import RemoteWorker, parse_address
+
+    host, port = parse_address(str(cfg.server))
+    ctx = None
+    if cfg.server_ca is not None:
+        ctx = ssl.create_default_context(cafile=cfg.server_ca)
+    return RemoteWorker(
+        host,
+        port,
+        token=os.environ.get("VLASH_SERVE_TOKEN") or None,
+        ssl_context=ctx,
+        jpeg_quality=cfg.server_jpeg,
+        reconnect_timeout_s=cfg.server_reconnect_s,
+    )
+
+
+def remote_source(address: str, metadata: dict[str, Any]) -> PolicySource:
+    """What `vlash serve` said about its policy, as a resolved ``--policy.path`` would say it."""
+    from vlash.deploy.features import policy_features
+    from vlash.runtime.remote import spec_of
+
+    spec = spec_of(metadata)
+    offsets = metadata.get("trained_offsets")
+    return PolicySource(
+        f"{address}:{metadata.get('path', '')}",
+        str(metadata.get("policy_type", "")),
+        policy_features(dict(metadata.get("config") or {})),
+        spec.action_space,
+        tuple(int(o) for o in offsets) if isinstance(offsets, list) else None,
+        True,
+    )
+
+
 def make_worker(cfg: RunConfig, factory: PolicyFactory) -> Worker:
     from vlash.runtime.workers import ProcessWorker, ThreadWorker
 
@@ -141,10 +178,19 @@ def run(cfg: RunConfig, *, t0: float | None = None) -> RunResult:
     if cfg.robot is None:
         raise ValueError("--robot.type is required (e.g. so101_follower, or vlash_sim)")
     fps = cfg.control_fps()
-    source = resolve_source(cfg.policy.path)
-    lerobot_robot = make_robot_from_config(cfg.robot)
-    robot_ft = RobotFeatures.of(lerobot_robot, cfg.rename_map)
-    check(robot_ft, source.features, task=cfg.task, rename_map=cfg.rename_map)
+    remote = connect_server(cfg) if cfg.server else None
+    try:
+        if remote is not None:
+            source = remote_source(str(cfg.server), remote.metadata)
+        else:
+            source = resolve_source(cfg.policy.path)
+        lerobot_robot = make_robot_from_config(cfg.robot)
+        robot_ft = RobotFeatures.of(lerobot_robot, cfg.rename_map)
+        check(robot_ft, source.features, task=cfg.task, rename_map=cfg.rename_map)
+    except BaseException:
+        if remote is not None:
+            remote.close()
+        raise
     space = source.action_space or LeRobotRobot.default_action_space(
         list(robot_ft.state_names), list(robot_ft.action_names)
     )
@@ -184,8 +230,10 @@ def run(cfg: RunConfig, *, t0: float | None = None) -> RunResult:
     factory = PolicyFactory(
         source, space, cfg.policy.device, cfg.policy.num_steps, cfg.seed, cfg.policy.num_threads
     )
-    log.info("policy %s (%s): loading", source.path, source.policy_type)
-    worker = make_worker(cfg, factory)
+    log.info(
+        "policy %s (%s): %s", source.path, source.policy_type, "remote" if remote else "loading"
+    )
+    worker = remote if remote is not None else make_worker(cfg, factory)
     log.info("policy ready after %.2f s", time.perf_counter() - t0)
     if cfg.mode == "rtc" and not worker.spec.supports_rtc:
         worker.close()
@@ -249,6 +297,9 @@ def run(cfg: RunConfig, *, t0: float | None = None) -> RunResult:
         "failed_inferences": tl.failed_inferences if tl else 0,
         "sent_to_robot": 0 if cfg.dry_run else robot.actions,
     }
+    if remote is not None:
+        counters["reconnects"] = remote.reconnects
+        counters["late_replies_discarded"] = remote.late_discarded
     result = RunResult(
         status,
         0 if status != "fault" else 1,
@@ -349,7 +400,13 @@ def main(argv: Sequence[str] | None = None) -> int:
 
     try:
         result = run(cfg, t0=t0)
-    except (FeatureMismatchError, ValueError, FileNotFoundError, DisplayUnavailableError) as e:
+    except (
+        FeatureMismatchError,
+        ValueError,
+        FileNotFoundError,
+        ConnectionError,
+        DisplayUnavailableError,
+    ) as e:
         print(f"vlash run: error: {e}", file=sys.stderr)
         return 2
     if age is not None and result.first_action_s is not None:

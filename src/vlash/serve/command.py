@@ -1,0 +1,166 @@
+"""`vlash serve --policy.path=... [--host=127.0.0.1] [--port=8765] [--policy.device=cuda]`.
+
+Loads the checkpoint once and serves it with `vlash.runtime.server.PolicyServer` until
+SIGINT / SIGTERM. Binding anything but loopback needs a token in the environment variable
+VLASH_SERVE_TOKEN (every client sends the same); TLS with ``--tls_cert`` / ``--tls_key``.
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+import os
+import signal
+import ssl
+import sys
+import threading
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from vlash.runtime import wire
+from vlash.runtime.interfaces import ChunkPolicy, PolicySpec
+
+log = logging.getLogger("vlash.serve")
+
+TOKEN_ENV = "VLASH_SERVE_TOKEN"
+CONFIG_KEYS = (
+    "type",
+    "input_features",
+    "output_features",
+    "action_feature_names",
+    "state_dim",
+    "action_dim",
+    "num_cameras",
+    "env_dim",
+)
+"""The parts of a checkpoint's config.json a client needs to check its robot's features."""
+
+
+@dataclass
+class ServePolicyConfig:
+    path: str = ""
+    """A vlash checkpoint (a `vlash train` output / step / pretrained_model dir with vlash.json)."""
+    device: str = "cpu"
+    num_steps: int | None = None
+    num_threads: int | None = None
+    """torch intra-op threads (None: on CPU all cores but one)."""
+    seed: int | None = None
+
+
+@dataclass
+class ServeConfig:
+    policy: ServePolicyConfig = field(default_factory=ServePolicyConfig)
+    host: str = "127.0.0.1"
+    """Any other address needs VLASH_SERVE_TOKEN set (and a firewall rule: see the README)."""
+    port: int = 8765
+    """0: a free port (printed at start-up)."""
+    tls_cert: str | None = None
+    tls_key: str | None = None
+    max_message_mb: float = 32.0
+    max_clients: int = 64
+
+
+def load(cfg: ServePolicyConfig) -> tuple[ChunkPolicy, dict[str, Any]]:
+    """The policy (built once) and the metadata every client gets in the handshake."""
+    from vlash.policies import pretrained
+
+    if not cfg.path:
+        raise ValueError("--policy.path is required (a vlash checkpoint)")
+    if not pretrained.is_checkpoint(cfg.path):
+        raise ValueError(
+            f"{cfg.path}: vlash serve needs a vlash checkpoint (config.json + vlash.json); a "
+            "LeRobot dir without vlash.json has no action space to serve"
+        )
+    threads = cfg.num_threads
+    if threads is None and cfg.device == "cpu":
+        threads = max(1, (os.cpu_count() or 2) - 1)
+    if threads is not None:
+        import torch
+
+        torch.set_num_threads(threads)
+    d = pretrained.resolve(cfg.path)
+    meta = pretrained.read_meta(d)
+    _, allowed = pretrained.REGISTRY.get(meta.policy_type, (None, ()))
+    wanted: dict[str, Any] = {"device": cfg.device, "num_steps": cfg.num_steps, "seed": cfg.seed}
+    overrides = {k: v for k, v in wanted.items() if k in allowed and v is not None}
+    policy, meta = pretrained.load(d, **overrides)
+    return policy, metadata(policy, meta, json.loads((d / "config.json").read_text()), d)
+
+
+def metadata(policy: ChunkPolicy, meta: Any, config: dict[str, Any], path: Path) -> dict[str, Any]:
+    """Handshake metadata: chunk size, action space (names and kinds), RTC support, trained
+    offsets, and the feature part of config.json (state / action dims and names, cameras
+    and their shapes)."""
+    spec = PolicySpec.of(policy)
+    return {
+        "path": str(path),
+        "policy_type": meta.policy_type,
+        "horizon": spec.horizon,
+        "supports_rtc": spec.supports_rtc,
+        "action_space": wire.action_space_to_json(spec.action_space),
+        "trained_offsets": [int(o) for o in meta.trained_offsets],
+        "config": {k: config[k] for k in CONFIG_KEYS if k in config},
+    }
+
+
+def ssl_context(cert: str | None, key: str | None) -> ssl.SSLContext | None:
+    if cert is None and key is None:
+        return None
+    if cert is None or key is None:
+        raise ValueError("TLS needs both --tls_cert and --tls_key")
+    ctx = ssl.create_default_context(ssl.Purpose.CLIENT_AUTH)
+    ctx.load_cert_chain(cert, key)
+    return ctx
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    import draccus
+
+    from vlash.runtime.server import PolicyServer
+
+    if not logging.getLogger().handlers:
+        logging.basicConfig(
+            level=logging.INFO, format="%(asctime)s %(levelname)s %(name)s: %(message)s"
+        )
+    cfg = draccus.parse(
+        ServeConfig, args=list(sys.argv[1:] if argv is None else argv), prog="vlash serve"
+    )
+    token = os.environ.get(TOKEN_ENV) or None
+    try:
+        ctx = ssl_context(cfg.tls_cert, cfg.tls_key)
+        policy, meta = load(cfg.policy)
+        server = PolicyServer(
+            policy,
+            meta,
+            host=cfg.host,
+            port=cfg.port,
+            token=token,
+            ssl_context=ctx,
+            max_message_bytes=int(cfg.max_message_mb * 1024 * 1024),
+            max_clients=cfg.max_clients,
+        ).start()
+    except (ValueError, FileNotFoundError, OSError) as e:
+        print(f"vlash serve: error: {e}", file=sys.stderr)
+        return 2
+    stop = threading.Event()
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(sig, lambda *_: stop.set())
+    print(
+        f"vlash serve: {meta['policy_type']} (H={meta['horizon']}) on {cfg.host}:{server.port}"
+        f"{' (TLS)' if ctx else ''}{' (token required)' if token else ''}",
+        flush=True,
+    )
+    try:
+        while not stop.wait(0.5):
+            pass
+    finally:
+        server.stop()
+        s = server.stats
+        print(
+            f"vlash serve: stopped; sessions {s.sessions_opened}, requests {s.requests}, "
+            f"replies {s.replies}, error replies {s.error_replies}, refused {s.refused_connections}",
+            flush=True,
+        )
+    return 0
