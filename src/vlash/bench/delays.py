@@ -32,16 +32,17 @@ from __future__ import annotations
 
 import argparse
 import csv
-import math
 import time
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-import numpy as np
-
-from vlash.report import machine, table, write_json
+from vlash.report import machine, write_json
 from vlash.runtime.modes import ModeName
+from vlash.sim import sweep_report as _report
+from vlash.sim.sweep_report import ci95, task_means
+
+__all__ = ["ci95", "grid", "lookup", "main", "plot", "summary", "task_means"]
 
 HORIZON = 8
 DELAYS = (0, 1, 2, 3, 4)
@@ -77,11 +78,6 @@ def method(name: str) -> Method:
     if name not in METHODS:
         raise ValueError(f"unknown method {name!r}; valid methods: {list(METHODS)}")
     return METHODS[name]
-
-
-def ci95(p: float, n: int) -> float:
-    """Half-width of the normal-approximation 95% interval of a success rate."""
-    return 1.96 * math.sqrt(max(p * (1 - p), 0.0) / n) if n else float("nan")
 
 
 def grid(
@@ -205,94 +201,22 @@ def _point(item: tuple[str, str, int, int], n: int, seed: int) -> dict[str, Any]
     return evaluate_point(task, name, d, k, n, _WORKER_POLICIES, seed)
 
 
-def task_means(results: list[dict]) -> list[dict]:
-    """Per (method, Δ, K): the success rate averaged over tasks, CI from the per-task ones."""
-    groups: dict[tuple, list[dict]] = {}
-    for r in results:
-        groups.setdefault((r["method"], r["delay"], r["horizon"]), []).append(r)
-    out = []
-    for (name, d, k), rs in groups.items():
-        p = float(np.mean([r["success_rate"] for r in rs]))
-        var = sum((r["ci95"] / 1.96) ** 2 for r in rs) / len(rs) ** 2
-        out.append(
-            {
-                "task": "mean",
-                "method": name,
-                "delay": d,
-                "horizon": k,
-                "success_rate": p,
-                "ci95": 1.96 * math.sqrt(var),
-                "n": sum(r["n"] for r in rs),
-                "num_tasks": len(rs),
-            }
-        )
-    return out
-
-
 def lookup(results: list[dict], task: str, name: str, delay: int, k: int) -> dict | None:
-    d = 0 if METHODS[name].mode == "sync" else delay
-    for r in results:
-        if (r["task"], r["method"], r["delay"], r["horizon"]) == (task, name, d, k):
-            return r
-    return None
+    return _report.lookup(results, task, name, delay, k, sync=METHODS[name].mode == "sync")
 
 
 def plot(results: list[dict], path: Path, tasks: list[str], methods: list[str], cfg) -> Path:
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    cols = tasks + ["mean"]
-    fig, axes = plt.subplots(2, len(cols), figsize=(3.1 * len(cols), 6.4), squeeze=False)
-    styles = {
-        "sync": ("k", "--"),
-        "naive": ("tab:red", "-"),
-        "rtc": ("tab:orange", "-"),
-        "bid": ("tab:purple", "-"),
-        "vlash": ("tab:blue", "-"),
-        "vlash_no_offsets": ("tab:cyan", ":"),
-    }
-    for j, task in enumerate(cols):
-        for row, (xs, key) in enumerate(
-            [
-                ([(d, max(d, 1)) for d in cfg.delays], 0),
-                ([(cfg.horizon_delay, k) for k in range(1, HORIZON + 1)], 1),
-            ]
-        ):
-            ax = axes[row][j]
-            for name in methods:
-                found = [
-                    (x, lookup(results, task, name, d, k))
-                    for x, (d, k) in zip(
-                        [d for d, _ in xs] if key == 0 else [k for _, k in xs], xs, strict=True
-                    )
-                ]
-                pts = [(x, r) for x, r in found if r is not None]
-                if not pts:
-                    continue
-                x = [a for a, _ in pts]
-                y = np.array([r["success_rate"] for _, r in pts])
-                e = np.array([r["ci95"] for _, r in pts])
-                color, ls = styles.get(name, (None, "-"))
-                ax.plot(x, y, ls, color=color, marker="o", ms=3, label=name)
-                ax.fill_between(x, y - e, y + e, color=color, alpha=0.15)
-            ax.set_ylim(-0.02, 1.02)
-            ax.grid(alpha=0.3)
-            if row == 0:
-                ax.set_title(task)
-                ax.set_xlabel("inference delay Δ (K = max(Δ,1))")
-            else:
-                ax.set_xlabel(f"execution horizon K (Δ = {cfg.horizon_delay})")
-            if j == 0:
-                ax.set_ylabel("success rate")
-    axes[0][0].legend(fontsize=7, loc="lower left")
-    fig.suptitle(f"vlash bench delays: H={HORIZON}, {cfg.n} rollouts per point, 95% CI bands")
-    fig.tight_layout()
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
-    return path
+    return _report.plot(
+        results,
+        path,
+        tasks,
+        methods,
+        delays=cfg.delays,
+        horizon_delay=cfg.horizon_delay,
+        max_horizon=HORIZON,
+        title=f"vlash bench delays: H={HORIZON}, {cfg.n} rollouts per point, 95% CI bands",
+        sync=[m for m in methods if METHODS[m].mode == "sync"],
+    )
 
 
 def summary(results: list[dict], cfg) -> dict[str, Any]:
@@ -481,23 +405,16 @@ def main(argv: list[str] | None = None) -> int:
     write_json(out / "delays.json", payload)
     if cfg.json:
         write_json(cfg.json, payload)
-    for panel, rows in (
-        ("delay", [(d, max(d, 1)) for d in cfg.delays]),
-        (
-            f"horizon (Δ={cfg.horizon_delay})",
-            [(cfg.horizon_delay, k) for k in range(1, HORIZON + 1)],
-        ),
+    for panel, text in _report.panel_tables(
+        everything,
+        methods,
+        delays=cfg.delays,
+        horizon_delay=cfg.horizon_delay,
+        max_horizon=HORIZON,
+        sync=[m for m in methods if METHODS[m].mode == "sync"],
     ):
-        table_rows = []
-        for d, k in rows:
-            row: dict[str, Any] = {"Δ": d, "K": k}
-            for name in methods:
-                r = lookup(everything, "mean", name, d, k)
-                row[name] = None if r is None else r["success_rate"]
-            if any(row[name] is not None for name in methods):
-                table_rows.append(row)
         print(f"\nmean over {len(tasks)} tasks, panel {panel}, n={cfg.n} per task:")
-        print(table(table_rows, [("Δ", "Δ"), ("K", "K")] + [(m, m) for m in methods]))
+        print(text)
     print(
         f"\n{throughput['env_steps_per_s']:.0f} env steps/s, "
         f"{throughput['policy_calls_per_s']:.2f} batched policy calls/s "

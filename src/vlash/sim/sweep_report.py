@@ -1,0 +1,154 @@
+"""The report of a success-vs-delay sweep, shared by `vlash bench delays` (the project's tasks)
+and `vlash eval` (any gymnasium env): result rows, task means, the two-panel plot and tables.
+
+A result row is a dict with at least task, method, delay, horizon, success_rate, ci95, n.
+Panels: "delay" (Δ with K = max(Δ, 1)) and "horizon" (K at a fixed Δ). A method in `sync`
+always runs at Δ = 0 (the upper bound) and is looked up there.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Collection, Sequence
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from vlash.report import table
+
+STYLES = {
+    "sync": ("k", "--"),
+    "naive": ("tab:red", "-"),
+    "rtc": ("tab:orange", "-"),
+    "bid": ("tab:purple", "-"),
+    "vlash": ("tab:blue", "-"),
+    "vlash_no_offsets": ("tab:cyan", ":"),
+}
+
+
+def ci95(p: float, n: int) -> float:
+    """Half-width of the normal-approximation 95% interval of a success rate."""
+    return 1.96 * math.sqrt(max(p * (1 - p), 0.0) / n) if n else float("nan")
+
+
+def task_means(results: list[dict]) -> list[dict]:
+    """Per (method, Δ, K): the success rate averaged over tasks, CI from the per-task ones."""
+    groups: dict[tuple, list[dict]] = {}
+    for r in results:
+        groups.setdefault((r["method"], r["delay"], r["horizon"]), []).append(r)
+    out = []
+    for (name, d, k), rs in groups.items():
+        p = float(np.mean([r["success_rate"] for r in rs]))
+        var = sum((r["ci95"] / 1.96) ** 2 for r in rs) / len(rs) ** 2
+        out.append(
+            {
+                "task": "mean",
+                "method": name,
+                "delay": d,
+                "horizon": k,
+                "success_rate": p,
+                "ci95": 1.96 * math.sqrt(var),
+                "n": sum(r["n"] for r in rs),
+                "num_tasks": len(rs),
+            }
+        )
+    return out
+
+
+def lookup(
+    results: list[dict], task: str, name: str, delay: int, k: int, *, sync: bool = False
+) -> dict | None:
+    d = 0 if sync else delay
+    for r in results:
+        if (r["task"], r["method"], r["delay"], r["horizon"]) == (task, name, d, k):
+            return r
+    return None
+
+
+def plot(
+    results: list[dict],
+    path: Path,
+    tasks: list[str],
+    methods: list[str],
+    *,
+    delays: Sequence[int],
+    horizon_delay: int,
+    max_horizon: int,
+    title: str,
+    sync: Collection[str] = ("sync",),
+) -> Path:
+    """Two rows (success vs Δ, success vs K at `horizon_delay`), one column per task + mean."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    cols = tasks + ["mean"]
+    fig, axes = plt.subplots(2, len(cols), figsize=(3.1 * len(cols), 6.4), squeeze=False)
+    for j, task in enumerate(cols):
+        for row, xs in enumerate(
+            [
+                [(d, max(d, 1)) for d in delays],
+                [(horizon_delay, k) for k in range(1, max_horizon + 1)],
+            ]
+        ):
+            ax = axes[row][j]
+            for name in methods:
+                found = [
+                    (d if row == 0 else k, lookup(results, task, name, d, k, sync=name in sync))
+                    for d, k in xs
+                ]
+                pts = [(x, r) for x, r in found if r is not None]
+                if not pts:
+                    continue
+                x = [a for a, _ in pts]
+                y = np.array([r["success_rate"] for _, r in pts])
+                e = np.array([r["ci95"] for _, r in pts])
+                color, ls = STYLES.get(name, (None, "-"))
+                ax.plot(x, y, ls, color=color, marker="o", ms=3, label=name)
+                ax.fill_between(x, y - e, y + e, color=color, alpha=0.15)
+            ax.set_ylim(-0.02, 1.02)
+            ax.grid(alpha=0.3)
+            if row == 0:
+                ax.set_title(task)
+                ax.set_xlabel("inference delay Δ (K = max(Δ,1))")
+            else:
+                ax.set_xlabel(f"execution horizon K (Δ = {horizon_delay})")
+            if j == 0:
+                ax.set_ylabel("success rate")
+    axes[0][0].legend(fontsize=7, loc="lower left")
+    fig.suptitle(title)
+    fig.tight_layout()
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
+
+
+def panel_tables(
+    results: list[dict],
+    methods: list[str],
+    *,
+    delays: Sequence[int],
+    horizon_delay: int,
+    max_horizon: int,
+    task: str = "mean",
+    sync: Collection[str] = ("sync",),
+) -> list[tuple[str, str]]:
+    """(panel name, plain-text table of success per method) for both panels."""
+    out = []
+    for panel, rows in (
+        ("delay", [(d, max(d, 1)) for d in delays]),
+        (f"horizon (Δ={horizon_delay})", [(horizon_delay, k) for k in range(1, max_horizon + 1)]),
+    ):
+        table_rows = []
+        for d, k in rows:
+            row: dict[str, Any] = {"Δ": d, "K": k}
+            for name in methods:
+                r = lookup(results, task, name, d, k, sync=name in sync)
+                row[name] = None if r is None else r["success_rate"]
+            if any(row[name] is not None for name in methods):
+                table_rows.append(row)
+        out.append((panel, table(table_rows, [("Δ", "Δ"), ("K", "K")] + [(m, m) for m in methods])))
+    return out
