@@ -118,6 +118,11 @@ def test_deployed_chunk_equals_the_trained_model_output(trained):
     got = loaded.infer(obs, noise=noise)
     assert got.shape == (2, H, A) and np.isfinite(got).all()
     np.testing.assert_allclose(got, _trained_chunk(res, obs, noise), rtol=1e-4, atol=1e-4)
+    # the staged call (per-stage latency for the runtime) gives the same chunk
+    staged, stages = loaded.infer_staged(obs, noise=noise)
+    np.testing.assert_array_equal(staged, got)
+    assert list(stages) == ["preprocess", "inference", "postprocess"]
+    assert all(v >= 0 for v in stages.values()) and stages["inference"] > 0
 
 
 def test_rtc_with_zero_weights_is_the_plain_chunk_and_guidance_pulls_to_the_prefix(trained):

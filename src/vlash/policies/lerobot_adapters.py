@@ -405,12 +405,18 @@ class LeRobotChunkPolicy:
         weight = next(proj.parameters())
         return processed, proj(norm.to(weight.device, weight.dtype))
 
-    @torch.no_grad()
     def sample(self, observation: Any, rtc: Any = None, *, noise: Tensor | None = None) -> Tensor:
         """The chunk [B, H, A] in the model's normalized space (before postprocessing)."""
+        with torch.no_grad():
+            processed, offset = self.preprocess(observation)
+        return self._sample_processed(processed, offset, rtc, noise)
+
+    @torch.no_grad()
+    def _sample_processed(
+        self, processed: dict[str, Any], offset: Tensor | None, rtc: Any, noise: Tensor | None
+    ) -> Tensor:
         from vlash.policies import lerobot_rtc as _lrtc
 
-        processed, offset = self.preprocess(observation)
         a = _lrtc.action_dim(self.policy)
         if rtc is None and offset is None:
             return self.policy.predict_action_chunk(processed, noise=noise)
@@ -440,7 +446,24 @@ class LeRobotChunkPolicy:
         return out[..., :a]
 
     def infer(self, observation: Any, rtc: Any = None, *, noise: Tensor | None = None) -> Any:
+        return self.infer_staged(observation, rtc, noise=noise)[0]
+
+    def infer_staged(
+        self, observation: Any, rtc: Any = None, *, noise: Tensor | None = None
+    ) -> tuple[Any, dict[str, float]]:
+        """`infer`, and the seconds spent in LeRobot's preprocessor, the model, and the
+        postprocessor (`vlash.runtime.interfaces.StagedChunkPolicy`)."""
+        import time
+
         import numpy as np
 
-        chunk = self.postprocessor(self.sample(observation, rtc, noise=noise))
-        return torch.as_tensor(chunk).float().cpu().numpy().astype(np.float64)
+        t0 = time.perf_counter()
+        with torch.no_grad():
+            processed, offset = self.preprocess(observation)
+        t1 = time.perf_counter()
+        normalized = self._sample_processed(processed, offset, rtc, noise)
+        t2 = time.perf_counter()
+        chunk = self.postprocessor(normalized)
+        out = torch.as_tensor(chunk).float().cpu().numpy().astype(np.float64)
+        t3 = time.perf_counter()
+        return out, {"preprocess": t1 - t0, "inference": t2 - t1, "postprocess": t3 - t2}
