@@ -156,10 +156,14 @@ class RemoteWorker:
         self.round_trips_s: list[float] = []
         self._lock = threading.Lock()
         self._pending: dict[int, tuple[float, int | None]] = {}
-        """request id -> (perf_counter at submit, session it was sent on; None: not yet sent)."""
+        """request id -> (perf_counter at submit, connection (epoch) it was sent on; None:
+        not yet sent)."""
         self._results: list[InferenceResult] = []
         self._outbox: queue.Queue[InferenceRequest | None] = queue.Queue()
         self._sock: socket.socket | None = sock
+        self._epoch = 0
+        """Connections opened so far, minus one: what a pending request is matched on (a
+        restarted server numbers its sessions from 1 again)."""
         self._dead: str | None = None
         self._closed = False
         self._reconnecting = False
@@ -167,7 +171,7 @@ class RemoteWorker:
             target=self._send_loop, name="vlash-remote-send", daemon=True
         )
         self._sender.start()
-        self._start_reader(sock, self.session)
+        self._start_reader(sock, self._epoch)
 
     # ---- Worker protocol --------------------------------------------------------------
     def submit(self, req: InferenceRequest) -> None:
@@ -256,6 +260,7 @@ class RemoteWorker:
             with self._lock:
                 old = self.session
                 self.session = int(welcome["session"])
+                self._epoch += 1
                 self._sock = sock
                 self._reconnecting = False
                 self.reconnects += 1
@@ -274,7 +279,7 @@ class RemoteWorker:
                     )
                 self._pending.clear()
             log.info("reconnected to %s:%d (session %d)", self.host, self.port, self.session)
-            self._start_reader(sock, self.session)
+            self._start_reader(sock, self._epoch)
             return
         self._give_up(
             f"the server at {self.host}:{self.port} is unreachable after "
@@ -295,7 +300,7 @@ class RemoteWorker:
     def _send_loop(self) -> None:
         while (req := self._outbox.get()) is not None:
             with self._lock:
-                sock, session = self._sock, self.session
+                sock, session = self._sock, self._epoch
                 if req.request_id not in self._pending:
                     continue  # already answered (a reconnect superseded it)
                 if sock is None:
@@ -321,7 +326,7 @@ class RemoteWorker:
                 self._lost(sock, f"send: {e}")
                 with self._lock:  # a new session opened meanwhile: this one is answered now
                     entry = self._pending.get(req.request_id)
-                    if entry is not None and self._sock is not None and self.session != session:
+                    if entry is not None and self._sock is not None and self._epoch != session:
                         del self._pending[req.request_id]
                         self._results.append(
                             _failed(req.request_id, entry[0], time.perf_counter(), f"send: {e}")

@@ -76,7 +76,7 @@ def _encode_value(value: Any, buffers: list[bytes | memoryview], jpeg_quality: i
         ):
             return _encode_jpeg(arr, buffers, jpeg_quality)
         dt = _array_dtype(arr)
-        arr = np.ascontiguousarray(arr, dtype=dt)
+        arr = np.require(arr, dtype=dt, requirements="C")
         buffers.append(memoryview(arr).cast("B"))
         return {"__nd__": len(buffers) - 1, "dtype": dt.str, "shape": list(arr.shape)}
     if isinstance(value, Mapping):
@@ -341,7 +341,7 @@ def action_space_from_json(data: Any) -> ActionSpace:
         v = data.get(name)
         if v is None and optional:
             return None
-        if not isinstance(v, list):
+        if not isinstance(v, list | tuple):
             raise ProtocolError(f"action_space.{name} must be a list")
         return tuple(v)
 
