@@ -16,7 +16,7 @@ LAYERS: list[set[str]] = [
     {"policies"},  # chunk policies (vlash's own, LeRobot adapters)
     {"sim"},  # simulated robots and tasks, scripted experts, evaluation through the engine
     {"training"},  # the trainer, checkpoints, LoRA
-    {"bench", "demo", "deploy", "serve"},  # commands
+    {"bench", "demo", "deploy", "serve", "evaluate"},  # commands
     {"cli"},
 ]
 LAYER = {pkg: i for i, pkgs in enumerate(LAYERS) for pkg in pkgs}

@@ -8,6 +8,7 @@ vlash bench delays [--json FILE]      success vs delay on the dynamic tasks
 vlash bench gpu [--json FILE]         full-size pi0.5 / SmolVLA latency and fine-tuning (GPU)
 vlash bench reaction [--quick] [--json FILE]  reaction latency per mode, measured (wall clock)
 vlash train CONFIG.yaml [--a.b=c ...] fine-tune with offsets
+vlash eval --env ID|module:factory --policy PATH [--n N]  success vs delay on a gymnasium env
 vlash run --robot.type=... --policy.path=... [--a.b=c ...]  deploy on a LeRobot robot
 vlash serve --policy.path=... [--host=127.0.0.1] [--port=8765]  serve a policy (run --server=HOST:PORT)
 vlash bench serve [--quick] [--json FILE]  remote inference vs LeRobot's gRPC stack (loopback)
@@ -64,6 +65,12 @@ def _train(argv: list[str]) -> int:
     return int(train_cli.main(argv) or 0)
 
 
+def _eval(argv: list[str]) -> int:
+    from vlash.evaluate import gym_eval
+
+    return gym_eval.main(argv)
+
+
 def _run(argv: list[str]) -> int:
     from vlash.deploy import run as deploy_run
 
@@ -76,7 +83,14 @@ def _serve(argv: list[str]) -> int:
     return command.main(argv)
 
 
-COMMANDS = {"demo": _demo, "bench": _bench, "train": _train, "run": _run, "serve": _serve}
+COMMANDS = {
+    "demo": _demo,
+    "bench": _bench,
+    "train": _train,
+    "run": _run,
+    "eval": _eval,
+    "serve": _serve,
+}
 
 
 def main(argv: list[str] | None = None) -> int:

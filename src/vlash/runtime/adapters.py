@@ -1,7 +1,8 @@
 """Thin adapters that put a gymnasium environment or a LeRobot robot behind `Robot`.
 
-A LeRobot robot is a batch of one; a gymnasium env too, a gymnasium vector env a batch. Neither imports its library: they duck-type the objects handed to
-them, so the runtime imports without gymnasium or LeRobot.
+A LeRobot robot is a batch of one, a gymnasium env too, a gymnasium vector env a batch.
+Neither adapter imports its library: they duck-type the objects handed to them, so the
+runtime imports without gymnasium or LeRobot.
 """
 
 from __future__ import annotations
@@ -13,7 +14,6 @@ import numpy as np
 
 from vlash.core import features
 from vlash.core.action_space import ActionSpace
-
 
 STATE_KEYS = ("agent_pos", "observation.state", "state", "robot_state", "proprio", "qpos")
 """Keys `GymRobot` looks for, in order, when no `state_key` is given (LeRobot's gym envs use
@@ -129,8 +129,12 @@ class GymRobot:
         image_keys: Mapping[str, str] | None = None,
         obs_fn: Callable[[Any], dict[str, np.ndarray]] | None = None,
         task: str | None = None,
+        success_fn: Callable[[Mapping[str, Any]], Any] | None = None,
     ):
+        """success_fn: info dict of a step (a vector env's batched info) -> success, a bool
+        or [num_envs] bools; None: info["is_success"]."""
         self.env = env
+        self._success_fn = success_fn
         self._space = action_space
         self.vector = hasattr(env, "num_envs") and hasattr(env, "single_action_space")
         self._n = int(env.num_envs) if self.vector else 1
@@ -175,6 +179,14 @@ class GymRobot:
         return out
 
     def _note_success(self, info: Mapping[str, Any], active: np.ndarray) -> None:
+        if self._success_fn is not None:
+            self._success |= (
+                np.broadcast_to(
+                    np.asarray(self._success_fn(info), dtype=bool).reshape(-1), (self._n,)
+                )
+                & active
+            )
+            return
         if "is_success" not in info:
             return
         flag = np.asarray(info["is_success"], dtype=bool).reshape(-1)

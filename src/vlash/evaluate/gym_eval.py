@@ -1,0 +1,260 @@
+"""`vlash eval`: success vs inference delay for a checkpoint on any gymnasium env.
+
+    vlash eval --env gym_pusht/PushT-v0 --policy outputs/train/pusht --n 50
+    vlash eval --env my_pkg.envs:make_env --env-kwargs '{"max_steps": 200}' --policy CKPT
+
+The env is a gymnasium id (`--import` modules that register it) or ``module:factory``; the
+policy any vlash checkpoint (`vlash.policies.pretrained.load`; its vlash.json action space,
+units included, drives the roll-forward). Each point runs `--n` episodes as one
+gymnasium.vector.SyncVectorEnv through the runtime engine under the simulated clock
+(inference takes exactly Δ ticks); success is info["is_success"] at any step of an episode, or
+`--success module:fn` (fn(info) -> bool or [n] bools). Panels and outputs are those of
+`vlash bench delays` (`vlash.sim.sweep_report`): `<out>/eval.{csv,json,png}`, a table per panel.
+Each point also reports the roll-forward monitor's worst relative error (`vlash.runtime.monitor`).
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import importlib
+import json
+import time
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any
+
+from vlash.report import machine, write_json
+from vlash.runtime.modes import MODES
+from vlash.sim import sweep_report as _report
+
+DELAYS = (0, 1, 2, 3, 4)
+
+
+def resolve_callable(spec: str) -> Callable[..., Any]:
+    """``module:attr`` -> the attribute (a factory or a function)."""
+    module, sep, attr = spec.partition(":")
+    if not sep or not module or not attr:
+        raise ValueError(f"{spec!r} is not module:function")
+    fn = getattr(importlib.import_module(module), attr, None)
+    if not callable(fn):
+        raise ValueError(f"{spec}: {attr!r} is not a callable in {module}")
+    return fn
+
+
+def env_factory(env: str, kwargs: dict[str, Any], imports: list[str]) -> Callable[[], Any]:
+    """A no-argument env constructor for a gymnasium id or ``module:factory``."""
+    for m in imports:
+        importlib.import_module(m)
+    if ":" in env and "/" not in env.partition(":")[0]:
+        fn = resolve_callable(env)
+        return lambda: fn(**kwargs)
+    import gymnasium as gym
+
+    return lambda: gym.make(env, **kwargs)
+
+
+def points(
+    modes: list[str], delays: list[int], horizons: list[int], horizon_delay: int, horizon: int
+) -> list[tuple[str, int, int]]:
+    """Unique (mode, Δ, K) of both panels; sync runs at Δ = 0. Raises on a point that cannot run."""
+    out: list[tuple[str, int, int]] = []
+    wanted = [(d, max(d, 1)) for d in delays] + [(horizon_delay, k) for k in horizons]
+    for mode in modes:
+        for d, k in wanted:
+            d = 0 if mode == "sync" else d
+            kmax = horizon - d if mode in ("naive", "rtc") else horizon
+            if not 1 <= k <= kmax:
+                raise ValueError(
+                    f"mode {mode} cannot run K={k} at Δ={d} with H={horizon}: valid K: 1..{kmax}"
+                )
+            if (mode, d, k) not in out:
+                out.append((mode, d, k))
+    return out
+
+
+def evaluate_point(
+    make_env: Callable[[], Any],
+    policy: Any,
+    meta: Any,
+    mode: str,
+    delay: int,
+    k: int,
+    *,
+    n: int,
+    seed: int,
+    max_steps: int,
+    robot_kw: dict[str, Any],
+    task: str,
+) -> dict[str, Any]:
+    """Success of `n` seeded episodes at one (mode, Δ, K)."""
+    import gymnasium as gym
+
+    from vlash.runtime.adapters import GymRobot
+    from vlash.runtime.clock import SimClock
+    from vlash.runtime.engine import Engine, EngineConfig
+    from vlash.runtime.workers import SimulatedDelayWorker
+
+    envs = gym.vector.SyncVectorEnv([make_env for _ in range(n)])
+    robot = GymRobot(envs, meta.action_space, **robot_kw)
+    if hasattr(policy, "generator"):
+        policy.generator.manual_seed(seed + 1)
+    offsets = meta.trained_offsets if mode == "vlash" and meta.max_offset > 0 else None
+    engine = Engine(
+        robot,
+        SimulatedDelayWorker(policy, delay),
+        EngineConfig(mode=mode, execution_horizon=k, trained_offsets=offsets),  # type: ignore[arg-type]
+        SimClock(),
+        owns_worker=False,
+    )
+    start = time.perf_counter()
+    tl = engine.run(max_steps, seed=seed)
+    wall = time.perf_counter() - start
+    envs.close()
+    p = float(robot.success().mean())
+    m = tl.metrics()
+    return {
+        "task": task,
+        "method": mode,
+        "delay": delay,
+        "horizon": k,
+        "success_rate": p,
+        "ci95": _report.ci95(p, n),
+        "n": n,
+        "mean_return": float(robot.rewards.mean()),
+        "env_steps": n * len(tl.ticks),
+        "policy_calls": len(tl.inferences),
+        "rollforward_rel_error_max": m["rollforward_rel_error_max"],
+        "rollforward_warning": m["rollforward_warning"],
+        "wall_s": wall,
+    }
+
+
+def main(argv: list[str] | None = None) -> int:
+    p = argparse.ArgumentParser(prog="vlash eval", description=__doc__.splitlines()[0])
+    p.add_argument("--env", required=True, help="gymnasium id, or module:factory")
+    p.add_argument("--env-kwargs", default="{}", help="JSON keyword arguments for the env")
+    p.add_argument(
+        "--import",
+        dest="imports",
+        nargs="*",
+        default=[],
+        help="modules to import first (env registration)",
+    )
+    p.add_argument(
+        "--policy", required=True, help="a vlash checkpoint (output, step or pretrained_model dir)"
+    )
+    p.add_argument(
+        "--modes", nargs="*", default=["sync", "naive", "vlash"], help=f"of {list(MODES)}"
+    )
+    p.add_argument("--delays", nargs="*", type=int, default=list(DELAYS))
+    p.add_argument("--horizons", nargs="*", type=int, default=[])
+    p.add_argument("--horizon-delay", type=int, default=1)
+    p.add_argument("--n", type=int, default=20, help="episodes per point (one vector env)")
+    p.add_argument(
+        "--max-steps", type=int, default=None, help="default: the env's max_episode_steps, else 500"
+    )
+    p.add_argument("--state-key", default=None)
+    p.add_argument("--env-state-key", nargs="*", default=None)
+    p.add_argument("--task", default=None, help="language instruction handed to the policy")
+    p.add_argument("--success", default=None, help="module:fn, fn(info) -> success")
+    p.add_argument("--out", default="outputs/eval")
+    p.add_argument("--json", default=None)
+    p.add_argument("--seed", type=int, default=0)
+    cfg = p.parse_args(argv)
+    from vlash.policies import pretrained
+
+    try:
+        bad = [m for m in cfg.modes if m not in MODES]
+        if bad:
+            raise ValueError(f"unknown modes {bad}; valid: {list(MODES)}")
+        if cfg.n < 1 or any(d < 0 for d in cfg.delays):
+            raise ValueError("--n must be >= 1 and delays >= 0")
+        make_env = env_factory(cfg.env, json.loads(cfg.env_kwargs), cfg.imports)
+        policy, meta = pretrained.load(cfg.policy)
+        if "rtc" in cfg.modes and not policy.supports_rtc:
+            raise ValueError(f"{cfg.policy} does not support rtc (guided sampling)")
+        grid = points(cfg.modes, cfg.delays, cfg.horizons, cfg.horizon_delay, meta.horizon)
+        success_fn = resolve_callable(cfg.success) if cfg.success else None
+        probe = make_env()
+        spec = getattr(probe, "spec", None)
+        max_steps = cfg.max_steps or getattr(spec, "max_episode_steps", None) or 500
+        probe.close()
+    except (ValueError, FileNotFoundError, ImportError) as e:
+        p.error(str(e))
+    robot_kw: dict[str, Any] = {
+        "state_key": cfg.state_key,
+        "env_state_key": cfg.env_state_key,
+        "task": cfg.task,
+        "success_fn": success_fn,
+    }
+    name = cfg.env
+    start = time.perf_counter()
+    results = []
+    for mode, d, k in grid:
+        r = evaluate_point(
+            make_env,
+            policy,
+            meta,
+            mode,
+            d,
+            k,
+            n=cfg.n,
+            seed=cfg.seed,
+            max_steps=max_steps,
+            robot_kw=robot_kw,
+            task=name,
+        )
+        results.append(r)
+        print(
+            f"{mode:6s} Δ={d} K={k}: success {r['success_rate']:.2f} ± {r['ci95']:.2f}"
+            + (f"  [{r['rollforward_warning']}]" if r["rollforward_warning"] else "")
+        )
+    wall = time.perf_counter() - start
+    everything = results + _report.task_means(results)
+    out = Path(cfg.out)
+    out.mkdir(parents=True, exist_ok=True)
+    keys = [
+        "task",
+        "method",
+        "delay",
+        "horizon",
+        "success_rate",
+        "ci95",
+        "n",
+        "rollforward_rel_error_max",
+    ]
+    with open(out / "eval.csv", "w", newline="") as f:
+        w = csv.DictWriter(f, fieldnames=keys, extrasaction="ignore")
+        w.writeheader()
+        w.writerows(everything)
+    panels = dict(delays=cfg.delays, horizon_delay=cfg.horizon_delay, max_horizon=meta.horizon)
+    png = _report.plot(
+        everything,
+        out / "eval.png",
+        [name],
+        cfg.modes,
+        title=f"vlash eval {name}: H={meta.horizon}, {cfg.n} episodes per point, 95% CI bands",
+        **panels,
+    )
+    env_steps = sum(r["env_steps"] for r in results)
+    payload = {
+        "config": {**vars(cfg), "max_steps": max_steps, "H": meta.horizon},
+        "checkpoint": meta.to_dict(),
+        "machine": machine(),
+        "throughput": {
+            "wall_s": wall,
+            "env_steps": env_steps,
+            "env_steps_per_s": env_steps / max(wall, 1e-9),
+        },
+        "results": everything,
+    }
+    write_json(out / "eval.json", payload)
+    if cfg.json:
+        write_json(cfg.json, payload)
+    for panel, text in _report.panel_tables(everything, cfg.modes, task=name, **panels):
+        print(f"\n{name}, panel {panel}, n={cfg.n}:")
+        print(text)
+    print(f"\n{env_steps / max(wall, 1e-9):.0f} env steps/s, wall {wall:.1f} s")
+    print(f"wrote {out / 'eval.csv'}, {out / 'eval.json'}, {png}")
+    return 0

@@ -1,0 +1,107 @@
+"""`vlash eval` on a gymnasium env it does not own (the scaled-reach fixture): the sweep's
+table / JSON / plot, success from info["is_success"] or a user function, and the monitor's
+verdict per point."""
+
+import json
+
+import numpy as np
+
+from tests.fixtures.scaled_reach import SPACE, ScriptedExpert, make
+from vlash import cli
+from vlash.core.action_space import ActionSpace
+from vlash.evaluate import gym_eval
+from vlash.policies import flow_mixer as fm
+from vlash.policies import pretrained
+
+
+def _point(space, mode, delay, **kw):
+    expert = ScriptedExpert()
+    expert.action_space = space
+    meta = pretrained.PolicyMeta("scripted", expert.horizon, space)
+    return gym_eval.evaluate_point(
+        make,
+        expert,
+        meta,
+        mode,
+        delay,
+        max(delay, 1),
+        n=6,
+        seed=0,
+        max_steps=60,
+        robot_kw={},
+        task="reach",
+        **kw,
+    )
+
+
+def test_scripted_expert_vlash_beats_naive_and_a_wrong_space_is_flagged():
+    naive = _point(SPACE, "naive", 1)  # 0.33 (the target moves while the chunk is planned)
+    vlash = _point(SPACE, "vlash", 1)  # 1.00
+    assert (
+        vlash["rollforward_warning"] is None and vlash["rollforward_rel_error_max"] < 1e-5
+    )  # float32 actions
+    assert vlash["success_rate"] > naive["success_rate"]
+    wrong = _point(ActionSpace.delta(4), "vlash", 3)
+    assert wrong["rollforward_warning"] and wrong["rollforward_rel_error_max"] > 10
+
+
+def test_vlash_eval_cli_writes_table_json_and_plot(tmp_path, capsys):
+    cfg = fm.FlowMixerConfig(
+        state_dim=4,
+        env_dim=3,
+        action_dim=4,
+        width=16,
+        num_blocks=1,
+        token_hidden=8,
+        channel_hidden=16,
+        num_steps=2,
+    )
+    policy = fm.FlowMixerPolicy(cfg, SPACE, fm.identity_normalizer(cfg))
+    pretrained.save(policy, tmp_path / "ckpt", pretrained.PolicyMeta("flow_mixer", 8, SPACE))
+    out = tmp_path / "eval"
+    rc = cli.main(
+        [
+            "eval",
+            "--env",
+            "tests.fixtures.scaled_reach:make",
+            "--env-kwargs",
+            '{"max_steps": 20}',
+            "--policy",
+            str(tmp_path / "ckpt"),
+            "--modes",
+            "sync",
+            "naive",
+            "vlash",
+            "--delays",
+            "0",
+            "2",
+            "--horizons",
+            "2",
+            "--n",
+            "3",
+            "--out",
+            str(out),
+            "--success",
+            "tests.evaluate.test_gym_eval:always",
+        ]
+    )
+    assert rc == 0
+    data = json.loads((out / "eval.json").read_text())
+    rows = [r for r in data["results"] if r["task"] != "mean"]
+    assert {(r["method"], r["delay"], r["horizon"]) for r in rows} == {
+        ("sync", 0, 1),
+        ("sync", 0, 2),
+        ("naive", 0, 1),
+        ("naive", 2, 2),
+        ("naive", 1, 2),
+        ("vlash", 0, 1),
+        ("vlash", 2, 2),
+        ("vlash", 1, 2),
+    }
+    assert all(r["success_rate"] == 1.0 for r in rows)  # the user's success function
+    assert (out / "eval.png").stat().st_size > 0 and (out / "eval.csv").is_file()
+    assert "panel delay" in capsys.readouterr().out
+
+
+def always(info):
+    return np.ones(len(info["is_success"]), dtype=bool)
