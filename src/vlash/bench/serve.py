@@ -79,12 +79,12 @@ def serve_main(argv: list[str]) -> int:
     a = ap.parse_args(argv)
     import torch
 
+    from vlash.policies import serving
     from vlash.policies.padded import PaddedLatency
     from vlash.runtime.server import PolicyServer
-    from vlash.serve import command
 
     torch.set_num_threads(1)
-    policy, meta = command.load(command.ServePolicyConfig(path=a.ckpt, num_threads=1))
+    policy, meta = serving.load(a.ckpt, num_threads=1)
     server = PolicyServer(PaddedLatency(policy, a.model_ms / 1e3), meta, port=a.port).start()
     stop = threading.Event()
     signal.signal(signal.SIGTERM, lambda *_: stop.set())

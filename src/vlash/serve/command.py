@@ -7,7 +7,6 @@ VLASH_SERVE_TOKEN (every client sends the same); TLS with ``--tls_cert`` / ``--t
 
 from __future__ import annotations
 
-import json
 import logging
 import os
 import signal
@@ -16,26 +15,14 @@ import sys
 import threading
 from collections.abc import Sequence
 from dataclasses import dataclass, field
-from pathlib import Path
 from typing import Any
 
-from vlash.runtime import wire
-from vlash.runtime.interfaces import ChunkPolicy, PolicySpec
+from vlash.policies import serving
+from vlash.runtime.interfaces import ChunkPolicy
 
 log = logging.getLogger("vlash.serve")
 
 TOKEN_ENV = "VLASH_SERVE_TOKEN"
-CONFIG_KEYS = (
-    "type",
-    "input_features",
-    "output_features",
-    "action_feature_names",
-    "state_dim",
-    "action_dim",
-    "num_cameras",
-    "env_dim",
-)
-"""The parts of a checkpoint's config.json a client needs to check its robot's features."""
 
 
 @dataclass
@@ -49,6 +36,17 @@ class ServePolicyConfig:
     seed: int | None = None
 
 
+def load(cfg: ServePolicyConfig) -> tuple[ChunkPolicy, dict[str, Any]]:
+    """The policy (built once) and the metadata every client gets in the handshake."""
+    return serving.load(
+        cfg.path,
+        device=cfg.device,
+        num_steps=cfg.num_steps,
+        num_threads=cfg.num_threads,
+        seed=cfg.seed,
+    )
+
+
 @dataclass
 class ServeConfig:
     policy: ServePolicyConfig = field(default_factory=ServePolicyConfig)
@@ -60,49 +58,6 @@ class ServeConfig:
     tls_key: str | None = None
     max_message_mb: float = 32.0
     max_clients: int = 64
-
-
-def load(cfg: ServePolicyConfig) -> tuple[ChunkPolicy, dict[str, Any]]:
-    """The policy (built once) and the metadata every client gets in the handshake."""
-    from vlash.policies import pretrained
-
-    if not cfg.path:
-        raise ValueError("--policy.path is required (a vlash checkpoint)")
-    if not pretrained.is_checkpoint(cfg.path):
-        raise ValueError(
-            f"{cfg.path}: vlash serve needs a vlash checkpoint (config.json + vlash.json); a "
-            "LeRobot dir without vlash.json has no action space to serve"
-        )
-    threads = cfg.num_threads
-    if threads is None and cfg.device == "cpu":
-        threads = max(1, (os.cpu_count() or 2) - 1)
-    if threads is not None:
-        import torch
-
-        torch.set_num_threads(threads)
-    d = pretrained.resolve(cfg.path)
-    meta = pretrained.read_meta(d)
-    _, allowed = pretrained.REGISTRY.get(meta.policy_type, (None, ()))
-    wanted: dict[str, Any] = {"device": cfg.device, "num_steps": cfg.num_steps, "seed": cfg.seed}
-    overrides = {k: v for k, v in wanted.items() if k in allowed and v is not None}
-    policy, meta = pretrained.load(d, **overrides)
-    return policy, metadata(policy, meta, json.loads((d / "config.json").read_text()), d)
-
-
-def metadata(policy: ChunkPolicy, meta: Any, config: dict[str, Any], path: Path) -> dict[str, Any]:
-    """Handshake metadata: chunk size, action space (names and kinds), RTC support, trained
-    offsets, and the feature part of config.json (state / action dims and names, cameras
-    and their shapes)."""
-    spec = PolicySpec.of(policy)
-    return {
-        "path": str(path),
-        "policy_type": meta.policy_type,
-        "horizon": spec.horizon,
-        "supports_rtc": spec.supports_rtc,
-        "action_space": wire.action_space_to_json(spec.action_space),
-        "trained_offsets": [int(o) for o in meta.trained_offsets],
-        "config": {k: config[k] for k in CONFIG_KEYS if k in config},
-    }
 
 
 def ssl_context(cert: str | None, key: str | None) -> ssl.SSLContext | None:
