@@ -36,6 +36,19 @@ class DatasetConfig:
     shared_observation: bool = True
     state_from: Literal["state", "action"] = "state"
     action_kind: Literal["delta", "absolute"] = "absolute"
+    action_kinds: tuple[str, ...] = ()
+    """Per action dim (delta | absolute | discrete | effort), overriding action_kind; the
+    checkpoint's ActionSpace. Empty: action_kind on every dim."""
+    state_source: tuple[int, ...] = ()
+    """Per state dim: the action dim that drives it, -1 for none. Empty: state i <- action i
+    (none for an effort dim)."""
+    action_scale: tuple[float, ...] = ()
+    """Per action dim: state units per action unit (ActionSpace.scale). Empty: 1."""
+    action_low: tuple[float, ...] = ()
+    """Per action dim: the env's clip bounds (ActionSpace.low / high). Empty: unbounded."""
+    action_high: tuple[float, ...] = ()
+    action_hold: tuple[float, ...] = ()
+    """Per action dim: the hold value before any command (nan: the default). Empty: defaults."""
     synthetic_episodes: int = 16
     synthetic_length: int = 24
     sim: SimExpertConfig = field(default_factory=SimExpertConfig)

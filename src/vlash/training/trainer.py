@@ -80,8 +80,34 @@ def action_space(cfg: TrainConfig, dataset: _offsets.OffsetDataset) -> ActionSpa
         return _tasks.make_task(
             cfg.dataset.sim.task, 1, action_kind=cfg.dataset.action_kind
         ).action_space
+    d = cfg.dataset
     state_dim, action_dim = dataset.source.state.shape[1], dataset.source.action.shape[1]
-    return ActionSpace.uniform(cfg.dataset.action_kind, action_dim, state_dim=state_dim)
+    if not d.action_kinds:
+        space = ActionSpace.uniform(d.action_kind, action_dim, state_dim=state_dim)
+    else:
+        if len(d.action_kinds) != action_dim:
+            raise ValueError(
+                f"dataset.action_kinds has {len(d.action_kinds)} entries, the dataset's "
+                f"actions have {action_dim} dims"
+            )
+        kinds = tuple(d.action_kinds)
+        source = tuple(
+            i if i < action_dim and kinds[i] != "effort" else None for i in range(state_dim)
+        )
+        space = ActionSpace(kinds=kinds, state_dim=state_dim, state_source=source)  # type: ignore[arg-type]
+    if d.state_source:
+        space = ActionSpace(
+            kinds=space.kinds,
+            state_dim=state_dim,
+            state_source=tuple(None if j < 0 else j for j in d.state_source),
+        )
+    hold = [None if np.isnan(v) else float(v) for v in d.action_hold] if d.action_hold else None
+    return space.with_units(
+        scale=d.action_scale or None,
+        low=d.action_low or None,
+        high=d.action_high or None,
+        hold=hold,
+    )
 
 
 def _dataset_meta(

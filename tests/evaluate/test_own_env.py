@@ -1,0 +1,63 @@
+"""The README's "Your own environment" path on the scaled-reach fixture: record demos into a
+LeRobotDataset, `vlash train` the flow policy on it with a per-dim action space (delta xyz
+scaled and clipped, a gripper effort, its hold value), `vlash eval` the checkpoint."""
+
+import json
+from pathlib import Path
+
+from tests.fixtures.scaled_reach import SPACE, ScriptedExpert, make
+from vlash import cli
+from vlash.evaluate.record import record
+from vlash.policies import pretrained
+
+CONFIG = Path(__file__).resolve().parents[2] / "configs" / "train" / "flow_mixer_lerobot.yaml"
+
+
+def test_record_train_eval(tmp_path):
+    ds = record(make, ScriptedExpert(), "local/reach", root=tmp_path / "ds", episodes=4, fps=20)
+    assert ds.num_episodes == 4
+    out = tmp_path / "ckpt"
+    args = [
+        "train",
+        str(CONFIG),
+        "--dataset.repo_id=local/reach",
+        f"--dataset.root={tmp_path / 'ds'}",
+        "--dataset.action_kinds=[delta,delta,delta,effort]",
+        "--dataset.action_scale=[0.01,0.01,0.01,1]",
+        "--dataset.action_low=[-1,-1,-1,-1]",
+        "--dataset.action_high=[1,1,1,1]",
+        "--dataset.action_hold=[nan,nan,nan,-1]",
+        f"--output_dir={out}",
+        "--steps=4",
+        "--batch_size=8",
+        "--save_every=4",
+        "--log_every=2",
+        "--policy.width=16",
+        "--policy.channel_hidden=16",
+    ]
+    assert cli.main(args) == 0
+    meta = pretrained.read_meta(out)
+    assert meta.action_space == SPACE and meta.trained_offsets == (0, 1, 2, 3, 4)
+    assert meta.dataset is not None and meta.dataset.kind == "lerobot"
+    ev = tmp_path / "eval"
+    rc = cli.main(
+        [
+            "eval",
+            "--env",
+            "tests.fixtures.scaled_reach:make",
+            "--policy",
+            str(out),
+            "--delays",
+            "0",
+            "2",
+            "--n",
+            "2",
+            "--out",
+            str(ev),
+            "--env-kwargs",
+            '{"max_steps": 12}',
+        ]
+    )
+    assert rc == 0
+    rows = json.loads((ev / "eval.json").read_text())["results"]
+    assert {r["method"] for r in rows} == {"sync", "naive", "vlash"}
