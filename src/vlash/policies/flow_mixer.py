@@ -82,6 +82,124 @@ class MixerBlock(nn.Module):
         return x + (1 + g2) * self.channel_mlp(h)
 
 
+def _erf(x: np.ndarray) -> np.ndarray:
+    """erf to 1.5e-7 (Abramowitz & Stegun 7.1.26), float32 in, float32 out."""
+    sign = np.sign(x)
+    a = np.abs(x)
+    t = 1.0 / (1.0 + 0.3275911 * a)
+    poly = t * (
+        0.254829592 + t * (-0.284496736 + t * (1.421413741 + t * (-1.453152027 + t * 1.061405429)))
+    )
+    return sign * (1.0 - poly * np.exp(-a * a))
+
+
+try:  # scipy's erf is ~8x faster than the polynomial; both match torch's GELU in float32
+    from scipy.special import erf as _fast_erf
+except ImportError:  # pragma: no cover - scipy comes with LeRobot's dependencies
+    _fast_erf = _erf
+
+
+def _lin(m: nn.Module) -> nn.Linear:
+    assert isinstance(m, nn.Linear)
+    return m
+
+
+def _blocks(model: FlowMixer) -> list[MixerBlock]:
+    return [b for b in model.blocks if isinstance(b, MixerBlock)]
+
+
+def _silu(x: np.ndarray) -> np.ndarray:
+    return x / (1.0 + np.exp(-x))
+
+
+def _layer_norm(x: np.ndarray, mean: np.ndarray, eps: float = 1e-5) -> np.ndarray:
+    """LayerNorm without affine; `mean`: [d, 1] filled with 1/d (means as matmuls)."""
+    c = x - x @ mean
+    return c / np.sqrt((c * c) @ mean + np.float32(eps))
+
+
+_ONE_PLUS = np.array([1, 0, 1, 1, 0, 1], dtype=np.float32)[:, None, None, None]
+"""Added to the modulation's (scale, shift, gate) x 2: the blocks use 1 + scale, 1 + gate."""
+
+
+class _NumpyEuler:
+    """`FlowMixer.euler_sample` for small batches in numpy float32: the same ops, without
+    torch's per-op dispatch (~5-12 us per op at this size, ~1 us in numpy), which is what a
+    batch-1 call of this model costs. Built from the weights it is handed (a snapshot)."""
+
+    def __init__(self, model: FlowMixer):
+        def a(t: Tensor) -> np.ndarray:
+            return t.detach().cpu().float().numpy().copy()
+
+        self.width = model.cfg.width
+        self.mean = np.full((model.cfg.width, 1), 1.0 / model.cfg.width, dtype=np.float32)
+        self.action_in = (a(model.action_in.weight).T.copy(), a(model.action_in.bias))
+        self.position = a(model.position)
+        # GELU(u) = 0.5 u (1 + erf(u / sqrt 2)): each MLP's first layer is pre-scaled by
+        # 1 / sqrt 2 (it yields z = u / sqrt 2) and its second by sqrt 2 / 2, so the kernel
+        # computes z + z erf(z): three ops.
+        r = np.float32(0.7071067811865476)
+        self.blocks = [
+            (
+                a(_lin(b.token_mlp[0]).weight) * r,
+                a(_lin(b.token_mlp[0]).bias)[:, None] * r,
+                a(_lin(b.token_mlp[2]).weight) * r,
+                a(_lin(b.token_mlp[2]).bias)[:, None],
+                np.ascontiguousarray(a(_lin(b.channel_mlp[0]).weight).T * r),
+                a(_lin(b.channel_mlp[0]).bias) * r,
+                np.ascontiguousarray(a(_lin(b.channel_mlp[2]).weight).T * r),
+                a(_lin(b.channel_mlp[2]).bias),
+            )
+            for b in _blocks(model)
+        ]
+        self.norm_out = (a(model.norm_out.weight), a(model.norm_out.bias))
+        self.action_out = (a(model.action_out.weight).T.copy(), a(model.action_out.bias))
+        self.obs_mlp = (
+            a(_lin(model.obs_mlp[0]).weight).T.copy(),
+            a(_lin(model.obs_mlp[0]).bias),
+            a(_lin(model.obs_mlp[2]).weight).T.copy(),
+            a(_lin(model.obs_mlp[2]).bias),
+        )
+        self.modulation = (
+            np.ascontiguousarray(
+                np.concatenate([a(b.modulation.weight) for b in _blocks(model)]).T
+            ),
+            np.concatenate([a(b.modulation.bias) for b in _blocks(model)]),
+        )
+        self.time: dict[int, np.ndarray] = {}
+        """num_steps -> the time MLP's output at each step of the schedule [S, d]."""
+
+    def modulations(self, obs: np.ndarray, num_steps: int) -> np.ndarray:
+        """`FlowMixer.modulations` in numpy ([B, O] -> [B, S, nb, 6, 1, d])."""
+        w0, b0, w2, b2 = self.obs_mlp
+        e = _silu(obs @ w0 + b0) @ w2 + b2
+        c = _silu(e[:, None] + self.time[num_steps][None])
+        out = c @ self.modulation[0] + self.modulation[1]
+        return out.reshape(obs.shape[0], num_steps, len(self.blocks), 6, 1, self.width)
+
+    def __call__(self, noise: np.ndarray, mods: np.ndarray, num_steps: int) -> np.ndarray:
+        """noise [B, H, A]; mods [B, S, nb, 6, 1, d] (the blocks' modulation per step)."""
+        dt = np.float32(1.0 / num_steps)
+        w_in, b_in = self.action_in
+        mean = self.mean
+        # [S, nb, 6, B, 1, d], with 1 added to the scales and gates
+        m = np.ascontiguousarray(np.moveaxis(mods, 0, 3)) + _ONE_PLUS
+        x = noise
+        for i in range(num_steps):
+            h_x = x @ w_in + b_in + self.position
+            for j, (tw1, tb1, tw2, tb2, cw1, cb1, cw2, cb2) in enumerate(self.blocks):
+                s1, b1, g1, s2, b2, g2 = m[i, j]  # [B, 1, d] each
+                h = _layer_norm(h_x, mean) * s1 + b1
+                z = tw1 @ h + tb1
+                h_x = h_x + g1 * (tw2 @ (z + z * _fast_erf(z)) + tb2)
+                h = _layer_norm(h_x, mean) * s2 + b2
+                z = h @ cw1 + cb1
+                h_x = h_x + g2 * ((z + z * _fast_erf(z)) @ cw2 + cb2)
+            out = _layer_norm(h_x, mean) * self.norm_out[0] + self.norm_out[1]
+            x = x + dt * (out @ self.action_out[0] + self.action_out[1])
+        return x
+
+
 class FlowMixer(nn.Module):
     """v(x_t, t | observation vector): [B, H, A], [B], [B, O] -> [B, H, A]."""
 
@@ -106,6 +224,77 @@ class FlowMixer(nn.Module):
             x = block(x, c)
         return self.action_out(self.norm_out(x))
 
+    def modulations(self, obs: Tensor, num_steps: int, dtype: torch.dtype) -> Tensor:
+        """Every block's modulation at every step of the fixed Euler schedule, in one matmul:
+        [B, S, num_blocks, 6, 1, d] (scale, shift, gate for the token then the channel MLP)."""
+        d, nb = self.cfg.width, len(self.blocks)
+        times = torch.arange(num_steps, dtype=dtype) * (1.0 / num_steps)  # euler_sample's t
+        temb = self.time_mlp(_flow.time_embedding(times, d).to(obs.dtype))  # [S, d]
+        c = nn.functional.silu(self.obs_mlp(obs)[:, None] + temb[None])  # [B, S, d]
+        w = torch.cat([b.modulation.weight for b in _blocks(self)])  # [nb*6d, d]
+        bias = torch.cat([b.modulation.bias for b in _blocks(self)])
+        return nn.functional.linear(c, w, bias).view(c.shape[0], num_steps, nb, 6, 1, d)
+
+    def numpy_sample(self, noise: Tensor, obs: Tensor, num_steps: int) -> Tensor:
+        """`euler_sample` through `_NumpyEuler` (rebuilt when a weight changed in place:
+        an optimizer step or load_state_dict)."""
+        version = tuple(p._version for p in self.parameters())
+        cached = getattr(self, "_numpy_kernel", None)
+        if cached is None or cached[0] != version:
+            cached = (version, _NumpyEuler(self))
+            object.__setattr__(self, "_numpy_kernel", cached)
+        kernel = cached[1]
+        if num_steps not in kernel.time:
+            times = torch.arange(num_steps, dtype=noise.dtype) * (1.0 / num_steps)
+            temb = _flow.time_embedding(times, self.cfg.width).to(obs.dtype)
+            kernel.time[num_steps] = self.time_mlp(temb).detach().numpy().copy()
+        mods = kernel.modulations(obs.detach().numpy(), num_steps)
+        return torch.from_numpy(kernel(noise.numpy(), mods, num_steps))
+
+    def euler_sample(self, noise: Tensor, obs: Tensor, num_steps: int) -> Tensor:
+        """`vlash.core.flow.euler_sample` of this velocity field, fused for inference: the
+        observation embedding is computed once, the time embeddings of the fixed schedule and
+        every block's modulation for every step in one matmul each, and the blocks run as
+        plain functional ops (no module dispatch). Equal to the reference up to float
+        rounding; at batch 1 on one CPU thread ~3x faster (torch's per-op overhead dominates
+        the math of this 116 k-parameter model)."""
+        if num_steps < 1:
+            raise ValueError("num_steps must be >= 1")
+        F = nn.functional
+        d = self.cfg.width
+        dt = 1.0 / num_steps
+        mods = self.modulations(obs, num_steps, noise.dtype)
+        one_plus = mods.clone()
+        for k in (0, 2, 3, 5):  # (1 + scale), (1 + gate)
+            one_plus[:, :, :, k] += 1
+        blocks = [
+            (
+                _lin(b.token_mlp[0]).weight,
+                _lin(b.token_mlp[0]).bias,
+                _lin(b.token_mlp[2]).weight,
+                _lin(b.token_mlp[2]).bias,
+                _lin(b.channel_mlp[0]).weight,
+                _lin(b.channel_mlp[0]).bias,
+                _lin(b.channel_mlp[2]).weight,
+                _lin(b.channel_mlp[2]).bias,
+            )
+            for b in _blocks(self)
+        ]
+        pos = self.position
+        x = noise
+        for i in range(num_steps):
+            h_x = F.linear(x, self.action_in.weight, self.action_in.bias) + pos
+            for j, (tw1, tb1, tw2, tb2, cw1, cb1, cw2, cb2) in enumerate(blocks):
+                m = one_plus[:, i, j]  # [B, 6, 1, d]
+                h = torch.addcmul(mods[:, i, j, 1], F.layer_norm(h_x, (d,)), m[:, 0])
+                tok = F.linear(F.gelu(F.linear(h.transpose(1, 2), tw1, tb1)), tw2, tb2)
+                h_x = torch.addcmul(h_x, m[:, 2], tok.transpose(1, 2))
+                h = torch.addcmul(mods[:, i, j, 4], F.layer_norm(h_x, (d,)), m[:, 3])
+                h_x = torch.addcmul(h_x, m[:, 5], F.linear(F.gelu(F.linear(h, cw1, cb1)), cw2, cb2))
+            out = self.norm_out(h_x)
+            x = x + dt * F.linear(out, self.action_out.weight, self.action_out.bias)
+        return x
+
 
 @contextlib.contextmanager
 def torch_threads(n: int | None) -> Iterator[None]:
@@ -121,6 +310,9 @@ def torch_threads(n: int | None) -> Iterator[None]:
         torch.set_num_threads(before)
 
 
+NUMPY_MAX_BATCH = 8
+"""Up to this batch size an inference without RTC runs the numpy kernel (`_NumpyEuler`):
+torch's per-op overhead dominates there; above it, torch (its threads, its BLAS)."""
 OBS = "observation"
 """Normalizer key of the policy's input vector: observation.state (+ environment_state)."""
 STD_FLOOR = 1e-3
@@ -212,6 +404,9 @@ class FlowMixerPolicy(nn.Module):
         return torch.as_tensor(np.concatenate(parts, axis=-1))
 
     def infer(self, observation: Observation, rtc: RTCGuidance | None = None) -> np.ndarray:
+        if rtc is None:  # no autograd needed anywhere: inference mode
+            with torch_threads(self.cfg.num_threads), torch.inference_mode():
+                return self._infer(observation, rtc)
         with torch_threads(self.cfg.num_threads), torch.no_grad():
             return self._infer(observation, rtc)
 
@@ -226,8 +421,10 @@ class FlowMixerPolicy(nn.Module):
         def noise() -> Tensor:
             return torch.randn(b, cfg.horizon, cfg.action_dim, generator=self.generator)
 
-        if rtc is None:
-            x = _flow.euler_sample(velocity, noise(), cfg.num_steps)
+        if rtc is None and b <= NUMPY_MAX_BATCH:
+            x = self.model.numpy_sample(noise(), obs, cfg.num_steps)
+        elif rtc is None:
+            x = self.model.euler_sample(noise(), obs, cfg.num_steps)
         else:
             w = torch.as_tensor(
                 _rtc.prefix_weights(cfg.horizon, rtc.delay, rtc.execution_horizon, rtc.num_valid),
