@@ -34,10 +34,12 @@ class RollForwardError(RuntimeFault):
 @dataclass(frozen=True)
 class MonitorConfig:
     enabled: bool = True
-    threshold: float = 0.5
+    threshold: float = 1.0
     """Warn when a judged dim's relative error (rms error / rms motion) exceeds this: 0 is a
-    perfect roll-forward, 1 as wrong as none (a robot tracking absolute targets with some lag
-    stays well below 0.5; actions summed in the wrong units go far above 1)."""
+    perfect roll-forward, 1 as wrong as none, so the default flags a roll-forward that harms.
+    Actions summed in the wrong units go far above (100x scale: ~99; wrong sign: ~2); a
+    PD-tracked absolute target lags (LeRobot's PushT: ~1.7 at Δ=1, 0.5 at Δ=4 under
+    step targets, `vlash.core.calibrate`); a calibrated delta space stays near 0."""
     window: int = 20
     """Judge over the last N checked chunks."""
     min_checks: int = 3
