@@ -238,12 +238,13 @@ class FlowMixer(nn.Module):
     def numpy_sample(self, noise: Tensor, obs: Tensor, num_steps: int) -> Tensor:
         """`euler_sample` through `_NumpyEuler` (rebuilt when a weight changed in place:
         an optimizer step or load_state_dict)."""
-        version = tuple(p._version for p in self.parameters())
         cached = getattr(self, "_numpy_kernel", None)
-        if cached is None or cached[0] != version:
-            cached = (version, _NumpyEuler(self))
+        params = cached[0] if cached is not None else list(self.parameters())
+        version = tuple(p._version for p in params)
+        if cached is None or cached[1] != version:
+            cached = (list(self.parameters()), version, _NumpyEuler(self))
             object.__setattr__(self, "_numpy_kernel", cached)
-        kernel = cached[1]
+        kernel = cached[2]
         if num_steps not in kernel.time:
             times = torch.arange(num_steps, dtype=noise.dtype) * (1.0 / num_steps)
             temb = _flow.time_embedding(times, self.cfg.width).to(obs.dtype)
