@@ -62,3 +62,13 @@ def test_unit_errors_are_clear():
         ActionSpace.delta(1, low=1.0, high=-1.0)
     with pytest.raises(ValueError, match="unknown action kinds"):
         ActionSpace(kinds=("torque",), state_dim=1, state_source=(0,))  # type: ignore[arg-type]
+
+
+def test_lagging_absolute_dim_approaches_its_targets():
+    space = ActionSpace.absolute(2, gain=(0.5, 1.0))
+    assert space.lags
+    out = rollforward(np.zeros((1, 2)), np.array([[[1.0, 1.0], [1.0, 3.0]]]), space)
+    np.testing.assert_allclose(out, [[0.75, 3.0]])  # 0 -> 0.5 -> 0.75; the other reaches 3
+    assert not ActionSpace.absolute(1, gain=1.0).lags
+    with pytest.raises(ValueError, match="gain must be in"):
+        ActionSpace.absolute(1, gain=0.0)

@@ -22,6 +22,7 @@ SPACES = [
         low=(-1.0, float("-inf"), 0.0, -1.0),
         high=(1.0, float("inf"), 1.0, 1.0),
         hold=(None, None, 0.0, -1.0),
+        gain=(1.0, 0.4, 1.0, 1.0),
     ),
 ]
 

@@ -39,7 +39,7 @@ def test_pusht_keys_map_to_lerobot_features():
     assert img.dtype == np.uint8 and img.shape[0] == 1 and img.shape[-1] == 3
 
 
-def test_pusht_calibration_prefers_the_last_target():
+def test_pusht_calibration_fits_the_controllers_lag():
     env = gym.make(ENV, obs_type="environment_state_agent_pos")
     obs, _ = env.reset(seed=0)
     rng = np.random.default_rng(0)
@@ -50,10 +50,14 @@ def test_pusht_calibration_prefers_the_last_target():
         states.append(obs["agent_pos"])
         actions.append(target)
         obs, *_ = env.step(target.astype(np.float32))
-    cal = calibrate([np.array(states)], [np.array(actions)], SPACE, delays=(4,))
-    errs = {k: float(np.mean(v)) for k, v in cal.errors[4].items()}
-    assert errs["space"] < errs["none"]  # an absolute target is the better guess
-    assert errs["sum"] > errs["space"]  # summing absolute targets is wrong
+    cal = calibrate([np.array(states)], [np.array(actions)], SPACE, delays=(1, 4))
+    errs = {d: {k: float(np.mean(v)) for k, v in cal.errors[d].items()} for d in (1, 4)}
+    assert errs[4]["space"] < errs[4]["none"]  # at Δ=4 the target is the better guess ...
+    assert errs[1]["space"] > errs[1]["none"]  # ... at Δ=1 worse than none: the PD lags
+    assert all(0.2 < g < 0.6 for g in cal.gain)  # the fitted lag (0.37 per step)
+    assert cal.best(1) == cal.best(4) == "fitted"
+    assert errs[1]["fitted"] < 0.5 * errs[1]["none"]
+    assert errs[4]["sum"] > errs[4]["space"]  # summing absolute targets is wrong
 
 
 def test_vlash_eval_on_pusht(tmp_path):

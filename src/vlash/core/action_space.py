@@ -68,17 +68,23 @@ class ActionSpace:
     """Per action dim: the action that holds still before any command was sent (warm-up), e.g.
     a gripper's neutral effort; for a delta dim the action sent at every hold. None (or a None
     entry): the default of `hold_action`."""
+    gain: tuple[float, ...] | None = None
+    """Per action dim: for an absolute dim, the fraction of the gap to its target the state
+    closes per step (a position controller that lags: s += gain · (target - s)); 1 (and for
+    other kinds, ignored): the target is reached in one step. None: 1 for every dim."""
 
     def __post_init__(self) -> None:
         bad = [k for k in self.kinds if k not in _KINDS]
         if bad:
             raise ValueError(f"unknown action kinds {bad}; valid: {list(_KINDS)}")
-        for name in ("scale", "low", "high", "hold"):
+        for name in ("scale", "low", "high", "hold", "gain"):
             value = getattr(self, name)
             if value is not None and len(value) != self.action_dim:
                 raise ValueError(
                     f"{name} has {len(value)} entries, expected action_dim={self.action_dim}"
                 )
+        if self.gain is not None and not all(0 < v <= 1 for v in self.gain):
+            raise ValueError(f"gain must be in (0, 1], got {list(self.gain)}")
         if self.scale is not None and not all(math.isfinite(v) and v != 0 for v in self.scale):
             raise ValueError(f"scale must be finite and non-zero, got {list(self.scale)}")
         if (
@@ -114,6 +120,7 @@ class ActionSpace:
         low: PerDim | None = None,
         high: PerDim | None = None,
         hold: Sequence[float | None] | None = None,
+        gain: PerDim | None = None,
     ) -> ActionSpace:
         """Identity state<->action map (state dim i driven by action dim i); `discrete` and
         `effort` dims override the kind (the state dim of an effort dim is driven by none).
@@ -124,7 +131,7 @@ class ActionSpace:
         )
         source = tuple(i if i < dim and i not in effort else None for i in range(state_dim))
         return cls(kinds=kinds, state_dim=state_dim, state_source=source).with_units(
-            scale=scale, low=low, high=high, hold=hold
+            scale=scale, low=low, high=high, hold=hold, gain=gain
         )
 
     def with_units(
@@ -134,11 +141,12 @@ class ActionSpace:
         low: PerDim | None = None,
         high: PerDim | None = None,
         hold: Sequence[float | None] | None = None,
+        gain: PerDim | None = None,
     ) -> ActionSpace:
         """This space with the given units replaced (the others kept)."""
         dim = self.action_dim
         changes: dict[str, object] = {}
-        for name, value in (("scale", scale), ("low", low), ("high", high)):
+        for name, value in (("scale", scale), ("low", low), ("high", high), ("gain", gain)):
             if value is not None:
                 changes[name] = _per_dim(name, value, dim)
         if hold is not None:
@@ -157,6 +165,13 @@ class ActionSpace:
     def has_units(self) -> bool:
         """A scale or bounds are set (the roll-forward transforms the actions first)."""
         return self.scale is not None or self.low is not None or self.high is not None
+
+    @cached_property
+    def lags(self) -> bool:
+        """An absolute dim has a gain below 1 (the roll-forward integrates the lag)."""
+        return self.gain is not None and any(
+            g < 1 and k == "absolute" for g, k in zip(self.gain, self.kinds, strict=True)
+        )
 
     def applied(self, actions: np.ndarray) -> np.ndarray:
         """What the env applies per action: ``scale · clip(a, low, high)``, in state units.

@@ -8,7 +8,8 @@ estimator predicts the state Δ steps ahead, per state dim:
     none       s_t (no roll-forward: what naive async conditions on)
     sum        s_t + Σ a (unit-less delta: the raw sum)
     space      the given action space's roll-forward (its kinds, scale and bounds)
-    fitted     the same with the fitted scales
+    fitted     the same with the fitted scales (delta dims) and gains (absolute dims that
+               lag: s += gain · (target - s) per step)
     last       the last pending action as the state (absolute targets)
 
 The number is the monitor's (`vlash.runtime.monitor`): rms error / rms motion over Δ steps;
@@ -35,6 +36,8 @@ class Calibration:
     """The given space with the fitted scale on its delta dims."""
     scale: tuple[float, ...]
     """Per action dim: the fitted scale (delta dims; the given one, or 1, elsewhere)."""
+    gain: tuple[float, ...] = ()
+    """Per action dim: the fitted gain (absolute dims that lag; 1 elsewhere)."""
     errors: dict[int, dict[str, list[float]]] = field(default_factory=dict)
     """Δ -> estimator -> per state dim relative error (nan where the dim never moved)."""
     dims: tuple[int, ...] = ()
@@ -97,6 +100,32 @@ def fit_scale(
     )
 
 
+def fit_gain(
+    states: np.ndarray | Sequence[np.ndarray],
+    actions: np.ndarray | Sequence[np.ndarray],
+    space: ActionSpace,
+) -> tuple[float, ...]:
+    """Least-squares gain per absolute action dim: s_{t+1} - s_t ≈ gain · (target_t - s_t),
+    target = scale · clip(a), clipped to (0, 1]; 1 for the other dims (or no signal)."""
+    S, A = _episodes(states), _episodes(actions)
+    num = np.zeros(space.action_dim)
+    den = np.zeros(space.action_dim)
+    for s, a in zip(S, A, strict=True):
+        if len(s) < 2:
+            continue
+        u = space.applied(a[:-1])
+        ds = np.diff(s, axis=0)
+        for j, src in enumerate(space.state_source):
+            if src is not None and space.kinds[src] == "absolute":
+                gap = u[:, src] - s[:-1, j]
+                num[src] += float(ds[:, j] @ gap)
+                den[src] += float(gap @ gap)
+    return tuple(
+        float(min(1.0, num[i] / den[i])) if den[i] > 0 and num[i] > 0 else 1.0
+        for i in range(space.action_dim)
+    )
+
+
 def calibrate(
     states: np.ndarray | Sequence[np.ndarray],
     actions: np.ndarray | Sequence[np.ndarray],
@@ -116,6 +145,9 @@ def calibrate(
             )
     scale = fit_scale(S, A, space)
     fitted = space.with_units(scale=scale)
+    gain = fit_gain(S, A, fitted)
+    if any(g < 1 for g in gain):
+        fitted = fitted.with_units(gain=gain)
     unitless = ActionSpace(space.kinds, space.state_dim, space.state_source)
     dims = tuple(
         j
@@ -151,7 +183,7 @@ def calibrate(
             rms = np.sqrt(np.mean((y - np.concatenate(p)) ** 2, axis=0))
             rel = np.where(motion > 1e-12, rms / np.maximum(motion, 1e-12), np.nan)
             errors[d][name] = [float(v) for v in rel]
-    return Calibration(fitted=fitted, scale=scale, errors=errors, dims=dims)
+    return Calibration(fitted=fitted, scale=scale, gain=gain, errors=errors, dims=dims)
 
 
 def _as_kind(space: ActionSpace, kind: DimKind) -> ActionSpace:

@@ -4,7 +4,8 @@ While the next chunk is inferred, the robot still executes the actions pending f
 current chunk. Those actions are known, so the state at which the new chunk starts
 executing is too: for delta dims it is the current state plus the pending deltas, for
 absolute dims it is the last pending command. State dims that no action drives are kept.
-Actions are first put in state units by the action space (``scale · clip(a, low, high)``).
+Actions are first put in state units by the action space (``scale · clip(a, low, high)``);
+an absolute dim with a gain below 1 approaches its targets step by step (a lagging controller).
 
     tick:     t        t+1       ...   t+Δ
     robot:    s_t -a_t-> s_t+1 -a_t+1-> ... s_t+Δ   <- the new chunk starts here
@@ -40,11 +41,19 @@ def rollforward(state: np.ndarray, pending: np.ndarray, space: ActionSpace) -> n
     if pending.shape[-2] == 0:
         return out
     pending = space.applied(pending)
-    if space.identity_map:  # the common case, without fancy indexing
+    if space.identity_map and not space.lags:  # the common case, without fancy indexing
         return state + pending.sum(axis=-2) if space.is_delta else pending[..., -1, :].copy()
     d_state, d_src, a_state, a_src = space.rollforward_index
     out[..., d_state] = state[..., d_state] + pending[..., :, d_src].sum(axis=-2)
     out[..., a_state] = pending[..., -1, a_src]
+    if space.lags:
+        assert space.gain is not None
+        gain = np.array([space.gain[i] if space.kinds[i] == "absolute" else 1.0 for i in a_src])
+        lag = gain < 1
+        s = state[..., a_state[lag]]
+        for k in range(pending.shape[-2]):  # s += gain (target - s), step by step
+            s = s + gain[lag] * (pending[..., k, a_src[lag]] - s)
+        out[..., a_state[lag]] = s
     return out
 
 

@@ -47,6 +47,9 @@ class DatasetConfig:
     action_low: tuple[float, ...] = ()
     """Per action dim: the env's clip bounds (ActionSpace.low / high). Empty: unbounded."""
     action_high: tuple[float, ...] = ()
+    action_gain: tuple[float, ...] = ()
+    """Per action dim: an absolute dim's lag per step (ActionSpace.gain, from
+    vlash.core.calibrate). Empty: 1 (targets reached in one step)."""
     action_hold: tuple[float, ...] = ()
     """Per action dim: the hold value before any command (nan: the default). Empty: defaults."""
     synthetic_episodes: int = 16

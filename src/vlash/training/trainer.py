@@ -107,6 +107,7 @@ def action_space(cfg: TrainConfig, dataset: _offsets.OffsetDataset) -> ActionSpa
         low=d.action_low or None,
         high=d.action_high or None,
         hold=hold,
+        gain=d.action_gain or None,
     )
 
 
