@@ -137,8 +137,9 @@ class RollForwardMonitor:
             f"state over the last {min(cfg.window, len(self.timeline.rollforward_checks))} "
             f"chunks is {worst} (threshold {cfg.threshold}; 1 = as wrong as no roll-forward). "
             "Check the action space's kinds, scale and bounds (state units per action unit, "
-            "the env's clipping), or pass a state estimator (FunctionRollForward); "
-            "vlash.core.calibrate fits them from data."
+            "the env's clipping) and, for absolute targets a controller lags, its gain; or "
+            "pass a state estimator (FunctionRollForward). vlash.core.calibrate fits them "
+            "from data."
         )
         if self.timeline.rollforward_warning is None:
             self.timeline.rollforward_warning = msg
