@@ -105,3 +105,18 @@ def test_vlash_eval_cli_writes_table_json_and_plot(tmp_path, capsys):
 
 def always(info):
     return np.ones(len(info["is_success"]), dtype=bool)
+
+
+def scaled_rollforward(state, pending, observation):
+    """A user roll-forward for the fixture (what `--estimator` takes)."""
+    out = np.array(state, dtype=np.float64)
+    out[..., :3] += 0.01 * np.clip(pending[..., :3], -1, 1).sum(axis=-2)
+    if pending.shape[-2]:  # the finger width follows the last gripper effort
+        out[..., 3] = 0.04 * (1.0 - np.clip(pending[..., -1, 3], -1, 1)) / 2.0
+    return out
+
+
+def test_user_estimator_fixes_a_unitless_space():
+    fixed = _point(ActionSpace.delta(4), "vlash", 1, estimator=scaled_rollforward)
+    assert fixed["rollforward_warning"] is None and fixed["rollforward_rel_error_max"] < 1e-5
+    assert fixed["success_rate"] == _point(SPACE, "vlash", 1)["success_rate"]

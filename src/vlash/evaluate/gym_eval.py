@@ -86,10 +86,13 @@ def evaluate_point(
     max_steps: int,
     robot_kw: dict[str, Any],
     task: str,
+    estimator: Callable[..., Any] | None = None,
 ) -> dict[str, Any]:
-    """Success of `n` seeded episodes at one (mode, Δ, K)."""
+    """Success of `n` seeded episodes at one (mode, Δ, K). estimator: a user roll-forward
+    fn(state, pending, observation) -> state (`FunctionRollForward`); None: the action space's."""
     import gymnasium as gym
 
+    from vlash.core.rollforward import FunctionRollForward
     from vlash.runtime.adapters import GymRobot
     from vlash.runtime.clock import SimClock
     from vlash.runtime.engine import Engine, EngineConfig
@@ -105,6 +108,7 @@ def evaluate_point(
         SimulatedDelayWorker(policy, delay),
         EngineConfig(mode=mode, execution_horizon=k, trained_offsets=offsets),  # type: ignore[arg-type]
         SimClock(),
+        None if estimator is None else FunctionRollForward(estimator),
         owns_worker=False,
     )
     start = time.perf_counter()
@@ -158,6 +162,11 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--env-state-key", nargs="*", default=None)
     p.add_argument("--task", default=None, help="language instruction handed to the policy")
     p.add_argument("--success", default=None, help="module:fn, fn(info) -> success")
+    p.add_argument(
+        "--estimator",
+        default=None,
+        help="module:fn, a roll-forward fn(state, pending, observation) -> state",
+    )
     p.add_argument("--out", default="outputs/eval")
     p.add_argument("--json", default=None)
     p.add_argument("--seed", type=int, default=0)
@@ -176,6 +185,7 @@ def main(argv: list[str] | None = None) -> int:
             raise ValueError(f"{cfg.policy} does not support rtc (guided sampling)")
         grid = points(cfg.modes, cfg.delays, cfg.horizons, cfg.horizon_delay, meta.horizon)
         success_fn = resolve_callable(cfg.success) if cfg.success else None
+        estimator = resolve_callable(cfg.estimator) if cfg.estimator else None
         probe = make_env()
         spec = getattr(probe, "spec", None)
         max_steps = cfg.max_steps or getattr(spec, "max_episode_steps", None) or 500
@@ -204,6 +214,7 @@ def main(argv: list[str] | None = None) -> int:
             max_steps=max_steps,
             robot_kw=robot_kw,
             task=name,
+            estimator=estimator,
         )
         results.append(r)
         print(
