@@ -7,6 +7,7 @@ from pathlib import Path
 
 from tests.fixtures.scaled_reach import SPACE, ScriptedExpert, make
 from vlash import cli
+from vlash.evaluate import calibration
 from vlash.evaluate.record import record
 from vlash.policies import pretrained
 
@@ -16,6 +17,16 @@ CONFIG = Path(__file__).resolve().parents[2] / "configs" / "train" / "flow_mixer
 def test_record_train_eval(tmp_path):
     ds = record(make, ScriptedExpert(), "local/reach", root=tmp_path / "ds", episodes=4, fps=20)
     assert ds.num_episodes == 4
+    # calibration reads the dataset and recovers the env's units (the flags trained with below)
+    cal_json = tmp_path / "cal.json"
+    calib_args = ["--repo-id=local/reach", f"--root={tmp_path / 'ds'}", "--low=-1", "--high=1"]
+    assert (
+        calibration.main([*calib_args, "--kinds=delta,delta,delta,effort", f"--json={cal_json}"])
+        == 0
+    )
+    cal = json.loads(cal_json.read_text())
+    assert cal["train_flags"][1] == "--dataset.action_scale=[0.01,0.01,0.01,1]"
+    assert all(r["best"] == "fitted" and r["sum"] > 10 for r in cal["rows"])
     out = tmp_path / "ckpt"
     args = [
         "train",
