@@ -51,6 +51,12 @@ def env_factory(env: str, kwargs: dict[str, Any], imports: list[str]) -> Callabl
         return lambda: fn(**kwargs)
     import gymnasium as gym
 
+    namespace = env.split("/")[0] if "/" in env else None
+    if namespace is not None and not any(k.startswith(namespace + "/") for k in gym.registry):
+        try:  # gymnasium does not import a namespace's package by itself (gym_pusht/...)
+            importlib.import_module(namespace)
+        except ImportError:
+            pass
     return lambda: gym.make(env, **kwargs)
 
 
