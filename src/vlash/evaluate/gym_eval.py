@@ -16,6 +16,7 @@ Each point also reports the roll-forward monitor's worst relative error (`vlash.
 from __future__ import annotations
 
 import argparse
+import contextlib
 import csv
 import importlib
 import json
@@ -53,10 +54,9 @@ def env_factory(env: str, kwargs: dict[str, Any], imports: list[str]) -> Callabl
 
     namespace = env.split("/")[0] if "/" in env else None
     if namespace is not None and not any(k.startswith(namespace + "/") for k in gym.registry):
-        try:  # gymnasium does not import a namespace's package by itself (gym_pusht/...)
+        # gymnasium does not import a namespace's package by itself (gym_pusht/...)
+        with contextlib.suppress(ImportError):
             importlib.import_module(namespace)
-        except ImportError:
-            pass
     return lambda: gym.make(env, **kwargs)
 
 
