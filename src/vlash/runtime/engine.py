@@ -311,9 +311,9 @@ class Engine:
                 run.captured_s = time.perf_counter()
                 run.timeline.capture_s.append(run.captured_s - t_obs)
                 state = self._validate_state(obs, tick)
-                run.monitor.observe(
-                    tick, state, None if episodic is None else ~np.asarray(episodic.done())
-                )
+                if run.monitor.due(tick):  # robot.done() only when a check is due
+                    active = None if episodic is None else ~np.asarray(episodic.done())
+                    run.monitor.observe(tick, state, active)
                 self._land(run, tick)
                 self._check_timeout(run)
                 self._maybe_start(run, tick, t_now, state, obs)

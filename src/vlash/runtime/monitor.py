@@ -96,6 +96,10 @@ class RollForwardMonitor:
             (request_id, tick, np.array(predicted, dtype=np.float64), np.array(observed))
         )
 
+    def due(self, tick: int) -> bool:
+        """A rolled-forward state predicts the robot's state at `tick`."""
+        return tick in self._due
+
     def observe(self, tick: int, state: np.ndarray, active: np.ndarray | None = None) -> None:
         """The state the robot reported at `tick` ([B, S]); `active`: [B] envs still running."""
         due = self._due.pop(tick, None)
