@@ -30,15 +30,21 @@ def hold_action(
     space: ActionSpace, state: np.ndarray, last_action: np.ndarray | None
 ) -> np.ndarray:
     """Stay where the robot is now: absolute / discrete dims that drive a state dim take
-    its measured value, delta dims are zero, any other dim keeps its last command."""
+    its measured value (in action units: divided by the dim's scale), delta dims are zero
+    (or their `hold`), any other dim keeps its last command (before any: its `hold`)."""
     state = np.asarray(state, dtype=np.float64)
     out = np.zeros(state.shape[:-1] + (space.action_dim,), dtype=np.float64)
     if last_action is not None:
         out[...] = last_action
     for j, src in enumerate(space.state_source):
-        if src is not None and space.kinds[src] != "delta":
-            out[..., src] = state[..., j]
+        if src is not None and space.kinds[src] not in ("delta", "effort"):
+            scale = 1.0 if space.scale is None else space.scale[src]
+            out[..., src] = state[..., j] / scale
     out[..., space.delta_mask] = 0.0
+    if space.hold is not None:
+        for i, v in enumerate(space.hold):
+            if v is not None and (last_action is None or space.kinds[i] == "delta"):
+                out[..., i] = v
     return out
 
 
