@@ -1,14 +1,20 @@
 """`vlash bench serve [--quick] [--json FILE]`: remote inference on loopback, vlash's
 `vlash serve` + RemoteWorker beside LeRobot 0.6.1's PolicyServer + RobotClient.
 
-vlash: a server process (a tiny small_vla padded to `--model_ms` per chunk, one torch
-thread) and, in this process, the engine driving the simulated LeRobot robot (one 224x224
-camera) at 50 Hz through a RemoteWorker. LeRobot: the anchor harness
-(../shared/anchors/lerobot_async/harness.py, its own venv with lerobot[async]) run as a
-subprocess in the same invocation; when its venv is missing, its RESULTS.md figures are
-reported instead, marked ``"measured_in_this_run": false``. Then: 1, 4 and 16 clients on
-one server (bounded request loops), malformed / oversized / unauthenticated messages, and a
-server kill -9'd mid-run. Loopback only; every process started here is ended by its pid.
+Like for like: both serve the same tiny random SmolVLA checkpoint (the anchor harness's
+``_build`` recipe, ../shared/anchors/lerobot_async/harness.py; 6-D state / action, chunk 10,
+one camera of 224x224 and of 64x64, one torch thread), both drive the harness's simulated
+arm (its ``AnchorSimArm``) at 50 Hz, and both overheads are per request: observation ->
+action minus the server's own policy call for that request (vlash: the RemoteWorker's round
+trip minus LeRobot's preprocessor + model + postprocessor as the server timed them;
+LeRobot: the harness's raw records, chunk received - observation captured, minus its
+``_predict_action_chunk`` time for that observation). LeRobot runs in the harness's venv
+(lerobot[async]) as a subprocess of the same invocation; without that venv the model is
+built with this venv and LeRobot's figures come from the anchor's results, marked
+``"measured_in_this_run": false``; without the harness at all, a tiny small_vla padded to
+``--model_ms`` stands in. Then: 1, 4 and 16 clients on one server (bounded request loops),
+malformed / oversized / unauthenticated messages, and a server kill -9'd mid-run (on the
+small_vla, which restarts in about a second). Every process started here is ended by its pid.
 """
 
 from __future__ import annotations
@@ -37,6 +43,63 @@ HARNESS_PYTHON = Path(
     os.environ.get("VLASH_LEROBOT_PYTHON", str(HARNESS.parent / ".venv/bin/python"))
 )
 FPS = 50.0
+CHUNK = 10
+EXECUTION_HORIZON = 4
+"""Actions run per chunk before the next request (the engine's default; LeRobot's client
+sends at queue <= 5 of 10): with ~60-80 ms per chunk on this CPU a reply has 6 ticks."""
+TASK = "pick the red cube"  # the harness's default task (in its tiny tokenizer's vocabulary)
+
+
+def harness_env(workdir: Path) -> dict[str, str]:
+    """Offline, with the hub caches inside `workdir` (as the harness runs its children)."""
+    return dict(
+        os.environ,
+        HF_HUB_OFFLINE="1",
+        TRANSFORMERS_OFFLINE="1",
+        HF_HOME=str(workdir / "hf_home"),
+        HF_LEROBOT_HOME=str(workdir / "lerobot_home"),
+        TOKENIZERS_PARALLELISM="false",
+        OMP_NUM_THREADS="1",
+    )
+
+
+def harness_module() -> Any:
+    """The anchor harness imported by path (it imports no torch at module level)."""
+    import importlib.util
+
+    name = "vlash_bench_lerobot_anchor"
+    if name in sys.modules:
+        return sys.modules[name]
+    spec = importlib.util.spec_from_file_location(name, HARNESS)
+    assert spec is not None and spec.loader is not None
+    mod = importlib.util.module_from_spec(spec)
+    sys.modules[name] = mod
+    spec.loader.exec_module(mod)
+    return mod
+
+
+def build_anchor(workdir: Path, image_size: int) -> Path:
+    """The harness's tiny SmolVLA for one camera size, built by its own ``_build`` (with the
+    harness venv when there is one) into the dir its ``run --workdir`` reuses; the
+    pretrained dir (``.../policy``) both servers load."""
+    mdir = workdir / f"model_h{CHUNK}_std20_seed0"
+    if not (mdir / "build.json").exists():
+        py = HARNESS_PYTHON if HARNESS_PYTHON.exists() else Path(sys.executable)
+        cmd = [str(py), str(HARNESS), "_build", "--model-dir", str(mdir), "--chunk-size",
+               str(CHUNK), "--image-size", str(image_size), "--task", TASK]  # fmt: skip
+        mdir.mkdir(parents=True, exist_ok=True)
+        with open(mdir / "build.log", "w") as log:
+            p = subprocess.Popen(
+                cmd, stdout=log, stderr=subprocess.STDOUT, env=harness_env(workdir)
+            )
+            try:
+                p.wait(600)
+            except subprocess.TimeoutExpired:
+                os.kill(p.pid, signal.SIGKILL)
+                p.wait(5)
+        if not (mdir / "build.json").exists():
+            raise RuntimeError(f"the anchor model build failed: see {mdir / 'build.log'}")
+    return mdir / "policy"
 
 
 def _pct(xs: list[float], p: float) -> float | None:
@@ -71,21 +134,26 @@ def build_checkpoint(directory: Path) -> Path:
 
 
 def serve_main(argv: list[str]) -> int:
-    """Hidden: ``_serve --ckpt DIR --port P --model_ms M``: the padded policy served."""
+    """Hidden: ``_serve --ckpt DIR --port P --model_ms M``: the checkpoint (vlash or LeRobot,
+    loaded as `vlash serve` loads it: `vlash.policies.serving`) served, padded to M ms per chunk when M > 0."""
     ap = argparse.ArgumentParser()
     ap.add_argument("--ckpt", required=True)
     ap.add_argument("--port", type=int, default=0)
-    ap.add_argument("--model_ms", type=float, default=55.0)
+    ap.add_argument("--model_ms", type=float, default=0.0)
     a = ap.parse_args(argv)
     import torch
 
     from vlash.policies import serving
     from vlash.policies.padded import PaddedLatency
+    from vlash.runtime.interfaces import ChunkPolicy
     from vlash.runtime.server import PolicyServer
 
     torch.set_num_threads(1)
+    policy: ChunkPolicy
     policy, meta = serving.load(a.ckpt, num_threads=1)
-    server = PolicyServer(PaddedLatency(policy, a.model_ms / 1e3), meta, port=a.port).start()
+    if a.model_ms > 0:
+        policy = PaddedLatency(policy, a.model_ms / 1e3)
+    server = PolicyServer(policy, meta, port=a.port).start()
     stop = threading.Event()
     signal.signal(signal.SIGTERM, lambda *_: stop.set())
     print(f"PORT {server.port}", flush=True)
@@ -99,15 +167,19 @@ def serve_main(argv: list[str]) -> int:
 
 
 class ServerProc:
-    def __init__(self, ckpt: Path, model_ms: float, port: int = 0):
-        self.ckpt, self.model_ms = ckpt, model_ms
+    def __init__(
+        self, ckpt: Path, model_ms: float, port: int = 0, env: dict[str, str] | None = None
+    ):
+        self.ckpt, self.model_ms, self.env = ckpt, model_ms, env
         self.proc = subprocess.Popen(
             [sys.executable, "-m", "vlash.bench.serve", "_serve", "--ckpt", str(ckpt),
              "--port", str(port), "--model_ms", str(model_ms)],
-            stdout=subprocess.PIPE, text=True, env=dict(os.environ, OMP_NUM_THREADS="1"),
+            stdout=subprocess.PIPE, text=True, env=env or dict(os.environ, OMP_NUM_THREADS="1"),
         )  # fmt: skip
         assert self.proc.stdout is not None
         line = self.proc.stdout.readline()
+        while line and not line.startswith("PORT "):  # LeRobot's loading prints to stdout
+            line = self.proc.stdout.readline()
         if not line.startswith("PORT "):
             self.stop()
             raise RuntimeError(f"the vlash server did not start: {line!r}")
@@ -133,47 +205,77 @@ class ServerProc:
 # ---- vlash: the engine on the simulated robot ---------------------------------------------
 
 
-def run_vlash(port: int, duration_s: float, kill: ServerProc | None = None) -> dict[str, Any]:
-    """The engine at 50 Hz on vlash_sim (one 224x224 camera) with a RemoteWorker."""
+def sim_robot(image_size: int, anchor: bool) -> Any:
+    """The harness's simulated 6-joint arm (one random ``front`` camera), as LeRobot's
+    RobotClient drives it; without the harness, vlash_sim's two-joint arm."""
+    if anchor:
+        harness = harness_module()
+        cfg_cls = getattr(harness, "AnchorSimArmConfig", None) or harness._define_sim_robot()
+        return harness.AnchorSimArm(cfg_cls(image_size=image_size, seed=0))
+    from vlash.sim.config_lerobot_robot import VlashSimRobotConfig
+    from vlash.sim.lerobot_robot import VlashSimRobot
+
+    return VlashSimRobot(
+        VlashSimRobotConfig(
+            image_size=image_size, fps=FPS, calibration_dir=Path(tempfile.mkdtemp())
+        )
+    )
+
+
+def run_vlash(
+    port: int,
+    duration_s: float,
+    kill: ServerProc | None = None,
+    *,
+    image_size: int = 224,
+    anchor: bool = False,
+) -> dict[str, Any]:
+    """The engine at 50 Hz on the simulated arm (one camera) with a RemoteWorker."""
     from vlash.runtime.adapters import LeRobotRobot
     from vlash.runtime.clock import WallClock
     from vlash.runtime.engine import Engine, EngineConfig
     from vlash.runtime.remote import RemoteWorker
-    from vlash.sim.config_lerobot_robot import VlashSimRobotConfig
-    from vlash.sim.lerobot_robot import VlashSimRobot
 
     worker = RemoteWorker("127.0.0.1", port, backoff_s=(0.05, 0.5), reconnect_timeout_s=30)
-    sim = VlashSimRobot(
-        VlashSimRobotConfig(image_size=224, fps=FPS, calibration_dir=Path(tempfile.mkdtemp()))
-    )
-    robot = LeRobotRobot(sim, task="reach the red target", action_space=worker.spec.action_space)
+    sim = sim_robot(image_size, anchor)
+    task = TASK if anchor else "reach the red target"
+    robot = LeRobotRobot(sim, task=task, action_space=worker.spec.action_space)
+    offsets = worker.metadata.get("trained_offsets")
     cfg = EngineConfig(
-        mode="vlash", execution_horizon=5, latency_window=16, latency_percentile=90,
+        mode="vlash", execution_horizon=EXECUTION_HORIZON, latency_window=16, latency_percentile=90,
         latency_warmup=1, initial_delay_steps=4, inference_retries=3,
-        trained_offsets=(0, 1, 2, 3, 4),
+        trained_offsets=tuple(offsets) if isinstance(offsets, list) else None,
     )  # fmt: skip
     engine = Engine(robot, worker, cfg, WallClock(FPS))
     restarted: list[ServerProc] = []
+    outage_thread: threading.Thread | None = None
     if kill is not None:
 
         def outage() -> None:
-            time.sleep(duration_s / 3)
+            time.sleep(duration_s / 4)
             kill.kill9()
-            restarted.append(ServerProc(kill.ckpt, kill.model_ms, port))
+            restarted.append(ServerProc(kill.ckpt, kill.model_ms, port, env=kill.env))
 
-        threading.Thread(target=outage, daemon=True).start()
+        outage_thread = threading.Thread(target=outage, daemon=True)
+        outage_thread.start()
     try:
         tl = engine.run(int(duration_s * FPS))
     finally:
         if sim.is_connected:
             sim.disconnect()
+        if outage_thread is not None:
+            outage_thread.join(120)  # the restarted server is stopped below, by its pid
     rtt = worker.round_trips_s
     recs = [r for r in tl.inferences if r.status == "ok" and r.stages]
-    over = [
-        r.stages["round_trip"]
-        - sum(v for k, v in r.stages.items() if k in ("inference", "padding"))
+    # per request: round trip minus the server's policy call (preprocessor + model +
+    # postprocessor, + padding for the small_vla stand-in); and minus the model alone
+    call = ("preprocess", "inference", "postprocess", "padding")
+    over = [r.stages["round_trip"] - sum(r.stages.get(k, 0.0) for k in call) for r in recs]
+    over_model = [
+        r.stages["round_trip"] - r.stages.get("inference", 0.0) - r.stages.get("padding", 0.0)
         for r in recs
     ]
+    policy_s = [sum(r.stages.get(k, 0.0) for k in call) for r in recs]
     ids = np.asarray(tl.chunk_ids)
     first = int(np.argmax(ids >= 0)) if (ids >= 0).any() else len(ids)
     periods = np.diff(np.asarray(tl.times_s))
@@ -183,6 +285,9 @@ def run_vlash(port: int, duration_s: float, kill: ServerProc | None = None) -> d
         "obs_to_action_p99_ms": 1e3 * (_pct(rtt, 99) or 0),
         "overhead_p50_ms": 1e3 * (_pct(over, 50) or 0),
         "overhead_p99_ms": 1e3 * (_pct(over, 99) or 0),
+        "overhead_vs_model_only_p50_ms": 1e3 * (_pct(over_model, 50) or 0),
+        "policy_call_p50_ms": 1e3 * (_pct(policy_s, 50) or 0),
+        "requests": len(recs),
         "ticks_executed_frac": float((ids[first:] >= 0).mean()) if first < len(ids) else 0.0,
         "jitter_p99_ms": 1e3 * float(np.percentile(np.abs(periods - 1 / FPS), 99)),
         "bytes_per_obs": worker.bytes_sent / max(1, worker.requests_sent),
@@ -200,23 +305,96 @@ def run_vlash(port: int, duration_s: float, kill: ServerProc | None = None) -> d
 # ---- LeRobot through the anchor harness ---------------------------------------------------
 
 
-def run_lerobot(duration_s: float, workdir: Path) -> dict[str, Any]:
+def run_lerobot(duration_s: float, workdir: Path, image_size: int) -> dict[str, Any]:
+    """The harness's ``run`` on the model `build_anchor` put in `workdir` (same camera)."""
     if not HARNESS_PYTHON.exists():
-        return lerobot_from_results()
+        return lerobot_from_results(image_size)
     out_dir = workdir / "lerobot"
     cmd = [str(HARNESS_PYTHON), str(HARNESS), "run", "--fps", "50", "--duration", str(duration_s),
-           "--workdir", str(workdir / "harness"), "--out-dir", str(out_dir)]  # fmt: skip
-    p = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
-    try:
-        p.wait(duration_s + 400)
-    except subprocess.TimeoutExpired:
-        os.kill(p.pid, signal.SIGKILL)
-        p.wait(5)
+           "--chunk-size", str(CHUNK), "--image-size", str(image_size), "--task", TASK,
+           "--workdir", str(workdir), "--out-dir", str(out_dir)]  # fmt: skip
+    with open(workdir / "harness.log", "w") as log:
+        p = subprocess.Popen(cmd, stdout=log, stderr=subprocess.STDOUT)
+        try:
+            p.wait(duration_s + 400)
+        except subprocess.TimeoutExpired:
+            os.kill(p.pid, signal.SIGKILL)
+            p.wait(5)
     files = sorted(out_dir.glob("*.json"))
     if not files:
-        return lerobot_from_results()
+        return lerobot_from_results(image_size)
     res = json.loads(files[-1].read_text())
-    return summarize_lerobot(res, measured=True)
+    out = summarize_lerobot(res, measured=True)
+    out.update(lerobot_per_request(Path(res["run_dir"])))
+    out.update(lerobot_bytes_per_obs(image_size))
+    return out
+
+
+def lerobot_per_request(run_dir: Path) -> dict[str, Any]:
+    """Per request, from the harness's raw records: chunk received (after unpickling) minus
+    the capture time of its observation (one host, one clock), minus the server's
+    ``_predict_action_chunk`` for that observation (conversion, preprocessor, model,
+    postprocessor), and minus its model call alone."""
+    client = json.loads((run_dir / "client_records.json").read_text())
+    server = [json.loads(x) for x in (run_dir / "server_records.jsonl").read_text().splitlines()]
+    by_obs = {r["obs_ts"]: r for r in server if r.get("kind") == "chunk"}
+    o2a, over, over_model, call = [], [], [], []
+    for c in client.get("chunks", []):
+        r = by_obs.get(c["obs_ts"])
+        if c["obs_ts"] is None or r is None:
+            continue
+        lat = c["t_recv"] - c["obs_ts"]
+        o2a.append(lat)
+        over.append(lat - r["predict_s"])
+        over_model.append(lat - r["model_s"])
+        call.append(r["predict_s"])
+    return {
+        "obs_to_action_p50_ms": 1e3 * (_pct(o2a, 50) or 0),
+        "obs_to_action_p99_ms": 1e3 * (_pct(o2a, 99) or 0),
+        "overhead_p50_ms": 1e3 * (_pct(over, 50) or 0),
+        "overhead_p99_ms": 1e3 * (_pct(over, 99) or 0),
+        "overhead_vs_model_only_p50_ms": 1e3 * (_pct(over_model, 50) or 0),
+        "policy_call_p50_ms": 1e3 * (_pct(call, 50) or 0),
+        "requests": len(over),
+        "overhead_source": f"per request, from the raw records in {run_dir}",
+    }
+
+
+BYTES_SCRIPT = """
+import pickle, sys, time, numpy as np
+from lerobot.async_inference.helpers import TimedObservation
+from lerobot.transport import services_pb2
+from lerobot.transport.utils import send_bytes_in_chunks
+s = int(sys.argv[1]); rng = np.random.default_rng(0)
+joints = ("shoulder_pan", "shoulder_lift", "elbow_flex", "wrist_flex", "wrist_roll", "gripper")
+raw = {f"{j}.pos": float(v) for j, v in zip(joints, rng.uniform(-50, 50, 6))}
+raw["front"] = rng.integers(0, 256, size=(s, s, 3), dtype=np.uint8)
+raw["task"] = sys.argv[2]
+obs = TimedObservation(timestamp=time.time(), observation=raw, timestep=123, must_go=True)
+data = pickle.dumps(obs)
+msgs = list(send_bytes_in_chunks(data, services_pb2.Observation))
+print(len(data), sum(m.ByteSize() for m in msgs))
+"""
+
+
+def lerobot_bytes_per_obs(image_size: int) -> dict[str, Any]:
+    """What RobotClient.send_observation sends for one observation of the harness's arm:
+    ``pickle.dumps(TimedObservation)`` of the same raw dict, cut into LeRobot's protobuf
+    ``Observation`` messages (their serialized size; gRPC/HTTP2 framing not counted)."""
+    try:
+        out = subprocess.run(
+            [str(HARNESS_PYTHON), "-c", BYTES_SCRIPT, str(image_size), TASK],
+            capture_output=True, text=True, timeout=120, env=harness_env(Path(tempfile.mkdtemp())),
+        )  # fmt: skip
+        pickled, proto = (int(x) for x in out.stdout.split()[-2:])
+    except (OSError, ValueError, subprocess.TimeoutExpired):
+        return {}
+    return {
+        "bytes_per_obs": proto,
+        "bytes_per_obs_pickle": pickled,
+        "bytes_per_obs_source": "pickle.dumps(TimedObservation) of the harness arm's raw "
+        "observation, in LeRobot's protobuf Observation chunks (measured in the harness venv)",
+    }
 
 
 def summarize_lerobot(res: dict[str, Any], *, measured: bool) -> dict[str, Any]:
@@ -226,36 +404,54 @@ def summarize_lerobot(res: dict[str, Any], *, measured: bool) -> dict[str, Any]:
     return {
         "obs_to_action_p50_ms": o2a["p50"],
         "obs_to_action_p99_ms": o2a["p99"],
-        "overhead_p50_ms": o2a["p50"] - model["p50"],
-        "overhead_p99_ms": o2a["p99"] - model["p50"],
+        "overhead_p50_ms": o2a["p50"] - s["inference_ms"]["p50"],
+        "overhead_p99_ms": o2a["p99"] - s["inference_ms"]["p50"],
+        "overhead_vs_model_only_p50_ms": o2a["p50"] - model["p50"],
         "ticks_executed_frac": 1.0 - s["steady_stall_fraction"],
         "jitter_p99_ms": s["jitter_ms"]["p99"],
-        "bytes_per_obs": size * size * 3 + 6 * 4,
+        "bytes_per_obs": size * size * 3 + 6 * 8,
+        "bytes_per_obs_source": f"estimate: the raw {size}x{size} frame + 6 float64 joints "
+        "(a lower bound: LeRobot pickles the dict)",
+        "overhead_source": "from the summary: obs->action percentile minus the median server "
+        "inference time",
+        "model_ms_p50": model["p50"],
+        "camera": f"{size}x{size}",
         "measured_in_this_run": measured,
-        "notes": "overhead = obs->action minus the median model time; bytes_per_obs = the raw "
-        f"{size}x{size} frame + 6 float state (a lower bound: LeRobot pickles it)",
+        "loadavg_before": res.get("host", {}).get("loadavg_before"),
     }
 
 
-def lerobot_from_results() -> dict[str, Any]:
+def lerobot_from_results(image_size: int = 64) -> dict[str, Any]:
+    """The anchor's own results (64x64 camera): NOT measured in this run."""
     files = sorted((HARNESS.parent / "results").glob("lerobot_async_50fps_*.json"))
     if not files:
         return {"measured_in_this_run": False, "notes": "no LeRobot venv and no anchor results"}
     out = summarize_lerobot(json.loads(files[0].read_text()), measured=False)
-    out["notes"] = f"NOT measured in this run: from {files[0]}; " + out["notes"]
+    out["notes"] = (
+        f"NOT measured in this run (no harness venv at {HARNESS_PYTHON}): from {files[0]}, "
+        f"its camera {out['camera']} (this run's vlash camera: {image_size}x{image_size})"
+    )
     return out
 
 
 # ---- load and faults ----------------------------------------------------------------------
 
 
-def obs224(seed: int) -> dict[str, Any]:
+def obs_for(metadata: dict[str, Any], seed: int) -> dict[str, Any]:
+    """A random observation of the served policy's features (its state dim and cameras;
+    one 224x224 ``top`` camera for a policy that does not name them)."""
+    from vlash.policies.features import policy_features
+
+    ft = policy_features(dict(metadata.get("config") or {}))
+    cams = {k: v or (3, 224, 224) for k, v in (ft.cameras or {}).items()}
     rng = np.random.default_rng(seed)
-    return {
-        "observation.state": rng.normal(size=(1, 2)).astype(np.float32),
-        "observation.images.top": rng.integers(0, 255, (1, 224, 224, 3), dtype=np.uint8),
-        "task": ["reach the red target"],
+    obs: dict[str, Any] = {
+        "observation.state": rng.normal(size=(1, ft.state_dim)).astype(np.float32),
+        "task": [TASK if ft.cameras else "reach the red target"],
     }
+    for key, (_, h, w) in (cams or {"observation.images.top": (3, 224, 224)}).items():
+        obs[key] = rng.integers(0, 255, (1, h, w, 3), dtype=np.uint8)
+    return obs
 
 
 def load_test(port: int, clients: int, requests: int) -> dict[str, Any]:
@@ -275,7 +471,7 @@ def load_test(port: int, clients: int, requests: int) -> dict[str, Any]:
             return
         try:
             for k in range(requests):
-                w.submit(InferenceRequest(k, k, obs224(i * 1000 + k)))
+                w.submit(InferenceRequest(k, k, obs_for(w.metadata, i * 1000 + k)))
                 deadline = time.perf_counter() + 30
                 res = None
                 while res is None and time.perf_counter() < deadline:
@@ -344,6 +540,67 @@ def malformed_messages(port: int, n: int) -> tuple[int, int]:
 # ---- main ---------------------------------------------------------------------------------
 
 
+def host_load() -> dict[str, Any]:
+    """`uptime` and the load average (the machine is shared: read the numbers with it)."""
+    try:
+        up = subprocess.run(["uptime"], capture_output=True, text=True, timeout=5).stdout.strip()
+    except (OSError, subprocess.TimeoutExpired):
+        up = ""
+    return {"uptime": up, "loadavg": list(os.getloadavg()), "nproc": os.cpu_count()}
+
+
+def side_by_side(
+    work: Path, size: int, duration: float, *, lerobot: bool, model_ms: float
+) -> dict[str, Any]:
+    """vlash then LeRobot on the same checkpoint, camera and arm (one after the other, so
+    they do not compete for the two cores)."""
+    anchor = HARNESS.exists()
+    wd = work / f"img{size}"
+    if anchor:
+        ckpt, env, pad = build_anchor(wd, size), harness_env(wd), 0.0
+    else:
+        ckpt, env, pad = build_checkpoint(wd / "ckpt"), None, model_ms
+    srv = ServerProc(ckpt, pad, env=env)
+    try:
+        load_before = host_load()
+        v = run_vlash(srv.port, duration, image_size=size, anchor=anchor)
+        v.pop("_restarted")
+    finally:
+        srv.stop()
+    v["camera"] = f"{size}x{size}"
+    v["bytes_per_obs_source"] = "RemoteWorker: bytes sent per request (header + raw uint8 frame)"
+    v["host_before"] = load_before
+    if not anchor:
+        v["notes"] = f"no harness at {HARNESS}: a tiny small_vla padded to {model_ms} ms"
+    lr = run_lerobot(duration, wd, size) if lerobot and anchor else lerobot_from_results(size)
+    lr["host_after"] = host_load()
+    model = (
+        f"the anchor harness's tiny random SmolVLA ({ckpt}), 6-D state/action, chunk {CHUNK}, "
+        "one torch thread, served to both"
+        if anchor
+        else "vlash: tiny small_vla padded to model_ms; LeRobot: the anchor's results"
+    )
+    return {"vlash": v, "lerobot": lr, "model": model, "checkpoint": str(ckpt)}
+
+
+def targets(out: dict[str, Any]) -> dict[str, Any]:
+    v, lr, f = out["vlash"], out["lerobot"], out["faults"]
+    ratio = (
+        v["overhead_p50_ms"] / lr["overhead_p50_ms"]
+        if lr.get("overhead_p50_ms") and lr["overhead_p50_ms"] > 0
+        else None
+    )
+    return {
+        "overhead_p50_le_5ms_224": v["overhead_p50_ms"] <= 5.0 and v["camera"] == "224x224",
+        "ticks_executed_100pct": v["ticks_executed_frac"] >= 1.0,
+        "overhead_ratio_vs_lerobot": ratio,
+        "overhead_le_half_lerobot_same_run": ratio is not None
+        and ratio <= 0.5
+        and bool(lr.get("measured_in_this_run")),
+        "no_crashes_no_stale": f["server_crashes"] == 0 and f["stale_actions_executed"] == 0,
+    }
+
+
 def main(argv: list[str] | None = None) -> int:
     argv = list(sys.argv[1:] if argv is None else argv)
     if argv and argv[0] == "_serve":
@@ -351,25 +608,35 @@ def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(prog="vlash bench serve")
     ap.add_argument("--quick", action="store_true")
     ap.add_argument("--json", default=None)
-    ap.add_argument("--model_ms", type=float, default=55.0)
+    ap.add_argument("--model_ms", type=float, default=55.0, help="the small_vla stand-in's pad")
     ap.add_argument("--no_lerobot", action="store_true", help="report LeRobot's anchor results")
     a = ap.parse_args(argv)
     duration = 8.0 if a.quick else 20.0
+    sizes = (224,) if a.quick else (224, 64)
     work = Path(tempfile.mkdtemp(prefix="vlash_bench_serve_"))
-    ckpt = build_checkpoint(work / "ckpt")
-    out: dict[str, Any] = {}
-    srv = ServerProc(ckpt, a.model_ms)
+    out: dict[str, Any] = {"host_start": host_load()}
+    by_camera = {
+        f"{s}x{s}": side_by_side(work, s, duration, lerobot=not a.no_lerobot, model_ms=a.model_ms)
+        for s in sizes
+    }
+    main_run = by_camera["224x224"]
+    out["vlash"], out["lerobot"] = main_run["vlash"], main_run["lerobot"]
+    out["by_camera"] = {
+        k: {"vlash": r["vlash"], "lerobot": r["lerobot"]} for k, r in by_camera.items()
+    }
+    env = harness_env(work / "img224") if HARNESS.exists() else None
+    srv = ServerProc(Path(main_run["checkpoint"]), 0.0 if env else a.model_ms, env=env)
     try:
-        out["vlash"] = run_vlash(srv.port, duration)
-        out["vlash"].pop("_restarted")
         out["load"] = [load_test(srv.port, c, 3 if a.quick else 10) for c in (1, 4, 16)]
         sent, replies = malformed_messages(srv.port, 1000)
         crashes = 0 if srv.alive() else 1
     finally:
         srv.stop()
+    # the kill -9 run on the small_vla stand-in: it restarts in about a second
+    ckpt = build_checkpoint(work / "ckpt_faults")
     srv = ServerProc(ckpt, a.model_ms)
     try:
-        fault = run_vlash(srv.port, 6.0 if a.quick else 12.0, kill=srv)
+        fault = run_vlash(srv.port, 12.0 if a.quick else 16.0, kill=srv)
     finally:
         srv.stop()
     out["faults"] = {
@@ -379,10 +646,28 @@ def main(argv: list[str] | None = None) -> int:
         "stale_actions_executed": fault["stale_actions_executed"],
         "reconnects": fault["reconnects"],
         "kill9_stall_ticks": fault["stall_ticks_after_first"],
+        "model": "malformed + load: the served SmolVLA; kill -9: a tiny small_vla padded to "
+        f"{a.model_ms} ms on vlash_sim (restarts in ~1 s)",
     }
-    out["lerobot"] = lerobot_from_results() if a.no_lerobot else run_lerobot(duration, work)
-    out["config"] = {"fps": FPS, "duration_s": duration, "model_ms": a.model_ms, "camera": "224x224 raw uint8",
-                     "model": "tiny small_vla padded to model_ms (vlash); tiny SmolVLA (LeRobot)"}  # fmt: skip
+    out["targets"] = targets(out)
+    out["host_end"] = host_load()
+    out["config"] = {
+        "fps": FPS,
+        "duration_s": duration,
+        "chunk_size": CHUNK,
+        "execution_horizon": EXECUTION_HORIZON,
+        "cameras": list(by_camera),
+        "model": main_run["model"],
+        "robot": "the harness's AnchorSimArm (6 joints, one random RGB camera 'front') on both "
+        "sides"
+        if HARNESS.exists()
+        else "vlash_sim",
+        "overhead": "per request: observation -> action minus the server's policy call for it "
+        "(LeRobot's pre/postprocessors + model; LeRobot's also its raw->LeRobot conversion); "
+        "overhead_vs_model_only_p50_ms subtracts only the model call",
+        "harness": str(HARNESS),
+        "harness_python": str(HARNESS_PYTHON) if HARNESS_PYTHON.exists() else None,
+    }
     print(json.dumps(out, indent=2))
     if a.json:
         from vlash.report import write_json

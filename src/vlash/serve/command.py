@@ -28,7 +28,8 @@ TOKEN_ENV = "VLASH_SERVE_TOKEN"
 @dataclass
 class ServePolicyConfig:
     path: str = ""
-    """A vlash checkpoint (a `vlash train` output / step / pretrained_model dir with vlash.json)."""
+    """A vlash checkpoint (a `vlash train` output / step / pretrained_model dir with vlash.json)
+    or a LeRobot pretrained dir / hub id (served with `vlash run`'s default action space)."""
     device: str = "cpu"
     num_steps: int | None = None
     num_threads: int | None = None
