@@ -109,7 +109,9 @@ def _blocks(model: FlowMixer) -> list[MixerBlock]:
 
 
 def _silu(x: np.ndarray) -> np.ndarray:
-    return x / (1.0 + np.exp(-x))
+    # exp(-x) overflows to inf for very negative x, where x / inf = -0 is the right limit
+    with np.errstate(over="ignore"):
+        return x / (1.0 + np.exp(-x))
 
 
 def _layer_norm(x: np.ndarray, mean: np.ndarray, eps: float = 1e-5) -> np.ndarray:
