@@ -1,4 +1,5 @@
 import json
+import shutil
 
 import numpy as np
 import pytest
@@ -147,3 +148,39 @@ def test_checkpoints_from_another_disturbance_are_refused(capsys, ckpts):
     data = meta.to_dict()
     data["sim_task"].pop("disturbance")
     assert delays_train.checkpoint_disturbance(pretrained.PolicyMeta.from_dict(data)) == 1.0
+
+
+def test_the_shipped_checkpoints_cover_the_suite_at_its_disturbance():
+    from vlash.sim import tasks as _tasks
+
+    root = delays.SHIPPED_CHECKPOINTS
+    for task in sorted(_tasks.TASKS):
+        for variant, max_offset in delays_train.VARIANTS.items():
+            path = checkpoint_dir(root, task, variant)
+            policy, meta = pretrained.load(path, task=task, action_kind="delta")
+            assert meta.sim_task is not None
+            assert meta.sim_task.disturbance == delays_train.DISTURBANCE
+            assert meta.max_offset == max_offset and policy.horizon == delays.HORIZON
+            size = sum(f.stat().st_size for f in path.iterdir())
+            assert size < 1_000_000
+
+
+def test_the_default_checkpoints_prefer_the_training_cache_then_the_shipped_ones(
+    ckpts, tmp_path, monkeypatch
+):
+    monkeypatch.chdir(tmp_path)  # no outputs/delays/checkpoints here
+    cache = delays.PolicyCache(None)
+    cache.get("goalie", delays.method("vlash"))
+    assert cache.paths[("goalie", "offsets")] == checkpoint_dir(
+        delays.SHIPPED_CHECKPOINTS, "goalie", "offsets"
+    )
+    # a trained checkpoint in the cache directory takes precedence
+    cached = tmp_path / delays_train.DEFAULT_OUT
+    cached.mkdir(parents=True)
+    src = checkpoint_dir(delays.SHIPPED_CHECKPOINTS, "goalie", "plain")
+    shutil.copytree(src, checkpoint_dir(cached, "goalie", "plain"))
+    cache = delays.PolicyCache(None)
+    cache.get("goalie", delays.method("naive"))
+    assert cache.paths[("goalie", "plain")] == checkpoint_dir(
+        delays_train.DEFAULT_OUT, "goalie", "plain"
+    )

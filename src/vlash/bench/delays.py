@@ -102,16 +102,29 @@ def grid(
     return points
 
 
+SHIPPED_CHECKPOINTS = Path(__file__).resolve().parent.parent / "assets" / "delays"
+"""The ten checkpoints of the default suite (disturbance 0.25), shipped as package data so
+the sweep runs on a fresh install; `python -m vlash.bench.delays_train` reproduces them."""
+
+
 class PolicyCache:
     """Loads each (task, variant, rtc_method) checkpoint once; refuses one whose demos were
-    recorded at another disturbance than the sweep runs at."""
+    recorded at another disturbance than the sweep runs at.
 
-    def __init__(self, checkpoints: str | Path, disturbance: float | None = None):
-        from vlash.bench.delays_train import DISTURBANCE
+    checkpoints: a directory of `<task>-delta-<variant>` checkpoints; None: the training
+    cache (`vlash.bench.delays_train.DEFAULT_OUT`) where it has the checkpoint, else the
+    shipped one (`SHIPPED_CHECKPOINTS`)."""
 
-        self.root = Path(checkpoints)
+    def __init__(self, checkpoints: str | Path | None, disturbance: float | None = None):
+        from vlash.bench.delays_train import DEFAULT_OUT, DISTURBANCE
+
+        self.roots = (
+            [Path(checkpoints)] if checkpoints else [Path(DEFAULT_OUT), SHIPPED_CHECKPOINTS]
+        )
         self.disturbance = DISTURBANCE if disturbance is None else float(disturbance)
         self._cache: dict[tuple[str, str, str], Any] = {}
+        self.paths: dict[tuple[str, str], Path] = {}
+        """(task, variant) -> the directory it was loaded from."""
 
     def get(self, task: str, m: Method, action_kind: str = "delta"):
         from vlash.bench.delays_train import checkpoint_dir, checkpoint_disturbance
@@ -119,13 +132,15 @@ class PolicyCache:
 
         key = (task, m.variant, m.rtc_method)
         if key not in self._cache:
-            path = checkpoint_dir(self.root, task, m.variant, action_kind)
+            candidates = [checkpoint_dir(r, task, m.variant, action_kind) for r in self.roots]
+            path = next((c for c in candidates if pretrained.is_checkpoint(c)), candidates[0])
             if not pretrained.is_checkpoint(path):
                 raise FileNotFoundError(
-                    f"no checkpoint {path}; train it with: python -m vlash.bench.delays_train "
-                    f"--tasks {task} --variants {m.variant} --out {self.root} "
-                    f"--disturbance {self.disturbance}"
+                    f"no checkpoint {' or '.join(map(str, candidates))}; train it with: "
+                    f"python -m vlash.bench.delays_train --tasks {task} --variants {m.variant} "
+                    f"--out {self.roots[0]} --disturbance {self.disturbance}"
                 )
+            self.paths[(task, m.variant)] = path
             policy, meta = pretrained.load(
                 path, task=task, action_kind=action_kind, rtc_method=m.rtc_method
             )
@@ -256,7 +271,12 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--delays", nargs="*", type=int, default=list(DELAYS))
     p.add_argument("--horizons", nargs="*", type=int, default=None)
     p.add_argument("--horizon-delay", type=int, default=HORIZON_PANEL_DELAY)
-    p.add_argument("--checkpoints", default=DEFAULT_OUT)
+    p.add_argument(
+        "--checkpoints",
+        default=None,
+        help=f"checkpoint directory (default: {DEFAULT_OUT} where it has a checkpoint, "
+        "else the shipped ones)",
+    )
     p.add_argument(
         "--disturbance",
         type=float,
@@ -395,6 +415,7 @@ def main(argv: list[str] | None = None) -> int:
                 for m in ("naive", "vlash")
                 if m in methods
             },
+            "checkpoint_dirs": {f"{t}/{v}": str(path) for (t, v), path in policies.paths.items()},
         },
         "methods": {k: v.__dict__ for k, v in METHODS.items() if k in methods},
         "machine": machine(),
