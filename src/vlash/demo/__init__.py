@@ -5,3 +5,26 @@ vlash demo [--key=value ...]            the shipped flow checkpoints on a dynami
 vlash demo scripted [--key=value ...]   a scripted chunk policy on a 2-joint reacher
                                         (`vlash.demo.scripted`)
 """
+
+from __future__ import annotations
+
+import dataclasses
+import typing
+from typing import Any, Literal
+
+
+def check_choices(cfg: Any) -> None:
+    """Every field of the dataclass `cfg` typed `Literal[...]` (or a list of one) holds one of
+    its choices; otherwise a ValueError names the field and lists the valid choices."""
+    hints = typing.get_type_hints(type(cfg))
+    for f in dataclasses.fields(cfg):
+        hint, value = hints[f.name], getattr(cfg, f.name)
+        if typing.get_origin(hint) is list:
+            (item,) = typing.get_args(hint)
+            if typing.get_origin(item) is Literal:
+                valid = list(typing.get_args(item))
+                bad = [v for v in value if v not in valid]
+                if bad:
+                    raise ValueError(f"unknown {f.name} {bad}; valid: {valid}")
+        elif typing.get_origin(hint) is Literal and value not in typing.get_args(hint):
+            raise ValueError(f"unknown {f.name} {value!r}; valid: {list(typing.get_args(hint))}")

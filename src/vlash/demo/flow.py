@@ -25,6 +25,7 @@ from typing import Any, Literal
 
 import numpy as np
 
+from vlash.demo import check_choices
 from vlash.report import machine, table, write_json
 from vlash.runtime.modes import MODES, ModeName
 
@@ -81,15 +82,7 @@ class FlowDemoConfig:
     json: str | None = None
 
     def __post_init__(self) -> None:
-        bad = [m for m in self.modes if m not in MODES]
-        if bad:
-            raise ValueError(f"unknown modes {bad}; valid: {list(MODES)}")
-        for name, value, valid in (
-            ("clock", self.clock, ("wall", "sim")),
-            ("worker", self.worker, ("process", "thread")),
-        ):
-            if value not in valid:
-                raise ValueError(f"unknown {name} {value!r}; valid: {list(valid)}")
+        check_choices(self)
 
 
 def _load(path: str | Path, **kw: Any) -> tuple[Any, Any]:

@@ -10,6 +10,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Literal
 
+from vlash.demo import check_choices
 from vlash.report import machine, table, write_json
 from vlash.runtime.modes import MODES, ModeName
 
@@ -50,16 +51,7 @@ class ScriptedDemoConfig:
     json: str | None = None
 
     def __post_init__(self) -> None:
-        bad = [m for m in self.modes if m not in MODES]
-        if bad:
-            raise ValueError(f"unknown modes {bad}; valid: {list(MODES)}")
-        for name, value, valid in (
-            ("clock", self.clock, ("wall", "sim")),
-            ("worker", self.worker, ("process", "thread")),
-            ("action_kind", self.action_kind, ("delta", "absolute")),
-        ):
-            if value not in valid:
-                raise ValueError(f"unknown {name} {value!r}; valid: {list(valid)}")
+        check_choices(self)
 
 
 def run(cfg: ScriptedDemoConfig) -> dict[str, Any]:
