@@ -42,6 +42,19 @@ HARNESS = Path(
 HARNESS_PYTHON = Path(
     os.environ.get("VLASH_LEROBOT_PYTHON", str(HARNESS.parent / ".venv/bin/python"))
 )
+
+
+def anchor_usable() -> bool:
+    """The harness exists and can build its model: with its own venv, or with this one when
+    it has LeRobot's async extra (grpcio). A fresh clone has neither venv nor grpcio: the
+    bench then serves a padded small_vla and reports LeRobot's recorded figures."""
+    import importlib.util
+
+    return HARNESS.exists() and (
+        HARNESS_PYTHON.exists() or importlib.util.find_spec("grpc") is not None
+    )
+
+
 FPS = 50.0
 CHUNK = 10
 EXECUTION_HORIZON = 4
@@ -554,7 +567,7 @@ def side_by_side(
 ) -> dict[str, Any]:
     """vlash then LeRobot on the same checkpoint, camera and arm (one after the other, so
     they do not compete for the two cores)."""
-    anchor = HARNESS.exists()
+    anchor = anchor_usable()
     wd = work / f"img{size}"
     if anchor:
         ckpt, env, pad = build_anchor(wd, size), harness_env(wd), 0.0
@@ -571,7 +584,10 @@ def side_by_side(
     v["bytes_per_obs_source"] = "RemoteWorker: bytes sent per request (header + raw uint8 frame)"
     v["host_before"] = load_before
     if not anchor:
-        v["notes"] = f"no harness at {HARNESS}: a tiny small_vla padded to {model_ms} ms"
+        v["notes"] = (
+            f"no usable harness at {HARNESS} (it needs its venv, {HARNESS_PYTHON}, or grpcio "
+            f"here): a tiny small_vla padded to {model_ms} ms"
+        )
     lr = run_lerobot(duration, wd, size) if lerobot and anchor else lerobot_from_results(size)
     lr["host_after"] = host_load()
     model = (
@@ -624,7 +640,7 @@ def main(argv: list[str] | None = None) -> int:
     out["by_camera"] = {
         k: {"vlash": r["vlash"], "lerobot": r["lerobot"]} for k, r in by_camera.items()
     }
-    env = harness_env(work / "img224") if HARNESS.exists() else None
+    env = harness_env(work / "img224") if anchor_usable() else None
     srv = ServerProc(Path(main_run["checkpoint"]), 0.0 if env else a.model_ms, env=env)
     try:
         out["load"] = [load_test(srv.port, c, 3 if a.quick else 10) for c in (1, 4, 16)]
@@ -660,7 +676,7 @@ def main(argv: list[str] | None = None) -> int:
         "model": main_run["model"],
         "robot": "the harness's AnchorSimArm (6 joints, one random RGB camera 'front') on both "
         "sides"
-        if HARNESS.exists()
+        if anchor_usable()
         else "vlash_sim",
         "overhead": "per request: observation -> action minus the server's policy call for it "
         "(LeRobot's pre/postprocessors + model; LeRobot's also its raw->LeRobot conversion); "
