@@ -68,3 +68,20 @@ def test_bad_q_and_shapes():
         quantize(np.zeros((1, 4, 1)), float("nan"), ActionSpace.delta(1))
     with pytest.raises(ValueError, match="chunk must be"):
         quantize(np.zeros((1, 4, 2)), 2, ActionSpace.delta(1))
+
+
+def test_bounded_delta_actions_are_clipped_before_summing():
+    space = ActionSpace.delta(1, low=-1.0, high=1.0)
+    small = np.array([[[0.2], [0.3], [5.0], [-0.4]]])  # 5.0 is applied as 1.0 by the env
+    np.testing.assert_allclose(quantize(small, 2.0, space)[0, :, 0], [0.5, 0.6])
+    # an unbounded space sums the raw actions, as before
+    np.testing.assert_allclose(quantize(small, 2.0, ActionSpace.delta(1))[0, :, 0], [0.5, 4.6])
+
+
+def test_a_macro_action_beyond_the_bounds_is_refused():
+    space = ActionSpace.delta(2, low=-1.0, high=1.0)
+    chunk = np.zeros((1, 4, 2))
+    chunk[0, :2, 1] = 0.8  # dim 1: 0.8 + 0.8 = 1.6 in one tick, beyond high = 1
+    with pytest.raises(ValueError, match=r"q=2 .* delta dim 1 reach 1\.6.*high=1"):
+        quantize(chunk, 2.0, space)
+    np.testing.assert_array_equal(quantize(chunk, 1.0, space), chunk)  # q=1: unchanged

@@ -159,3 +159,30 @@ def test_sim_worker_with_wall_clock_is_refused():
         Engine(CounterRobot(), SimulatedDelayWorker(EchoPolicy(), 1), EngineConfig(), WallClock())
     with pytest.raises(ValueError, match="SimClock"):
         Engine(CounterRobot(), ThreadWorker(SleepyPolicy()), EngineConfig(), SimClock())
+
+
+class BoundedStepPolicy(EchoPolicy):
+    """Delta actions of 0.8 in a space the env clips to [-1, 1]."""
+
+    def __init__(self):
+        super().__init__()
+        from vlash.core.action_space import ActionSpace
+
+        self._space = ActionSpace.delta(1, low=-1.0, high=1.0)
+
+    def infer(self, observation, rtc=None):
+        super().infer(observation, rtc)
+        return np.full((observation[features.STATE].shape[0], self._h, 1), 0.8)
+
+
+def test_a_quantized_chunk_beyond_the_action_bounds_is_refused_or_dropped():
+    with pytest.raises(ChunkError, match="beyond the env's clip"):
+        sim_engine(BoundedStepPolicy(), mode="vlash", quantization=2.0).run(12)
+    robot = CounterRobot()
+    tl = sim_engine(
+        BoundedStepPolicy(), robot, mode="vlash", quantization=2.0, on_bad_chunk="drop"
+    ).run(12)
+    assert tl.dropped_chunks >= 1 and all(c == -1 for c in tl.chunk_ids)  # nothing executed
+    np.testing.assert_array_equal(robot.state, 0.0)
+    # q = 1 is within the bounds: the chunk runs
+    assert sim_engine(BoundedStepPolicy(), mode="vlash").run(12).dropped_chunks == 0

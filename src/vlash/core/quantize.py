@@ -9,8 +9,13 @@ q, 2q, ... (capped at H), with linear interpolation for non-integer q:
   the macro-actions add up to the chunk's total, so the end state is preserved.
 - absolute dims: the commanded position X(τ) (X(k) = a_{k-1}) is interpolated; for integer
   q this is the group's last action.
-- discrete dims (e.g. a gripper open/close command) are never summed nor interpolated:
+- discrete and effort dims (e.g. a gripper command) are never summed nor interpolated:
   they take the last action fully inside the group.
+
+With action bounds (`ActionSpace.low/high`, the env's clip) each delta action is clipped
+before summing, as the env would have clipped it; a macro-action that then leaves the
+bounds cannot be executed in one tick (the env would clip it and the robot would fall
+short of the chunk's path), so it is refused with a ValueError naming q and the dim.
 """
 
 from __future__ import annotations
@@ -54,9 +59,10 @@ def quantize(chunk: np.ndarray, q: float, space: ActionSpace) -> np.ndarray:
     hi = np.minimum(lo + 1, horizon)
 
     out = np.empty(chunk.shape[:-2] + (len(tau), chunk.shape[-1]), dtype=np.float64)
-    # Cumulative displacement P(0..H) for delta dims.
+    # Cumulative displacement P(0..H) for delta dims (each action as the env applies it).
+    steps = _clip(chunk, space)
     zeros = np.zeros(chunk.shape[:-2] + (1, chunk.shape[-1]))
-    cum = np.concatenate([zeros, np.cumsum(chunk, axis=-2)], axis=-2)
+    cum = np.concatenate([zeros, np.cumsum(steps, axis=-2)], axis=-2)
     p = cum[..., lo, :] * (1 - frac)[:, None] + cum[..., hi, :] * frac[:, None]
     p_prev = np.concatenate([zeros, p[..., :-1, :]], axis=-2)
     delta = p - p_prev
@@ -73,4 +79,30 @@ def quantize(chunk: np.ndarray, q: float, space: ActionSpace) -> np.ndarray:
             out[..., i] = absolute[..., i]
         else:
             out[..., i] = x_lo[..., i]
+    _check_bounds(out, q, space)
     return out
+
+
+def _clip(chunk: np.ndarray, space: ActionSpace) -> np.ndarray:
+    if space.low is None and space.high is None:
+        return chunk
+    lo = -np.inf if space.low is None else np.asarray(space.low, dtype=np.float64)
+    hi = np.inf if space.high is None else np.asarray(space.high, dtype=np.float64)
+    return np.clip(chunk, lo, hi)
+
+
+def _check_bounds(macro: np.ndarray, q: float, space: ActionSpace) -> None:
+    for name, bound, outside in (
+        ("low", space.low, lambda x, b: x < b - 1e-9 * max(1.0, abs(b))),
+        ("high", space.high, lambda x, b: x > b + 1e-9 * max(1.0, abs(b))),
+    ):
+        if bound is None:
+            continue
+        for i, kind in enumerate(space.kinds):
+            if kind == "delta" and np.any(outside(macro[..., i], bound[i])):
+                worst = macro[..., i].min() if name == "low" else macro[..., i].max()
+                raise ValueError(
+                    f"quantization q={q:g} makes a macro-action of delta dim {i} reach "
+                    f"{worst:.4g}, beyond the env's clip {name}={bound[i]:g}: the robot cannot "
+                    "move that far in one tick; use a smaller q"
+                )

@@ -259,7 +259,10 @@ class Engine:
             )
         if not np.isfinite(chunk).all():
             raise ChunkError(f"inference {res.request_id} returned a chunk with NaN/inf")
-        return quantize(chunk, self.config.quantization, self.space)
+        try:
+            return quantize(chunk, self.config.quantization, self.space)
+        except ValueError as e:  # a macro-action beyond the action bounds
+            raise ChunkError(f"inference {res.request_id}: {e}") from e
 
     def prepare_request(
         self, view: SchedulerView, state: np.ndarray, obs: dict
