@@ -6,11 +6,11 @@ import json
 
 import numpy as np
 
+from tests.evaluate.helpers import tiny_flow_checkpoint
 from tests.fixtures.scaled_reach import SPACE, ScriptedExpert, make
 from vlash import cli
 from vlash.core.action_space import ActionSpace
 from vlash.evaluate import gym_eval
-from vlash.policies import flow_mixer as fm
 from vlash.policies import pretrained
 
 
@@ -46,18 +46,7 @@ def test_scripted_expert_vlash_beats_naive_and_a_wrong_space_is_flagged():
 
 
 def test_vlash_eval_cli_writes_table_json_and_plot(tmp_path, capsys):
-    cfg = fm.FlowMixerConfig(
-        state_dim=4,
-        env_dim=3,
-        action_dim=4,
-        width=16,
-        num_blocks=1,
-        token_hidden=8,
-        channel_hidden=16,
-        num_steps=2,
-    )
-    policy = fm.FlowMixerPolicy(cfg, SPACE, fm.identity_normalizer(cfg))
-    pretrained.save(policy, tmp_path / "ckpt", pretrained.PolicyMeta("flow_mixer", 8, SPACE))
+    tiny_flow_checkpoint(tmp_path / "ckpt", SPACE, state_dim=4, env_dim=3)
     out = tmp_path / "eval"
     rc = cli.main(
         [

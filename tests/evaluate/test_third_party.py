@@ -13,12 +13,11 @@ gym_pusht = pytest.importorskip("gym_pusht")
 
 import gymnasium as gym  # noqa: E402
 
+from tests.evaluate.helpers import tiny_flow_checkpoint  # noqa: E402
 from vlash import cli  # noqa: E402
 from vlash.core import features  # noqa: E402
 from vlash.core.action_space import ActionSpace  # noqa: E402
 from vlash.core.calibrate import calibrate  # noqa: E402
-from vlash.policies import flow_mixer as fm  # noqa: E402
-from vlash.policies import pretrained  # noqa: E402
 from vlash.runtime.adapters import GymRobot  # noqa: E402
 
 ENV = "gym_pusht/PushT-v0"
@@ -61,18 +60,7 @@ def test_pusht_calibration_fits_the_controllers_lag():
 
 
 def test_vlash_eval_on_pusht(tmp_path):
-    cfg = fm.FlowMixerConfig(
-        state_dim=2,
-        env_dim=16,
-        action_dim=2,
-        width=16,
-        num_blocks=1,
-        token_hidden=8,
-        channel_hidden=16,
-        num_steps=2,
-    )
-    policy = fm.FlowMixerPolicy(cfg, SPACE, fm.identity_normalizer(cfg))
-    pretrained.save(policy, tmp_path / "ckpt", pretrained.PolicyMeta("flow_mixer", 8, SPACE))
+    tiny_flow_checkpoint(tmp_path / "ckpt", SPACE, state_dim=2, env_dim=16)
     out = tmp_path / "eval"
     rc = cli.main(
         [
