@@ -221,15 +221,24 @@ class ActionSpace:
     def is_absolute(self) -> bool:
         return not self.delta_mask.any()
 
-    def hold_action(self, state: np.ndarray, last_action: np.ndarray | None) -> np.ndarray:
+    def hold_action(
+        self, state: np.ndarray, last_action: np.ndarray | None, *, at_state: bool = False
+    ) -> np.ndarray:
         """The action that keeps the robot where it is: zero (or `hold`) for delta dims, the
         last command for the others; before any command, `hold` where given, else the current
         state (divided by the scale) for absolute / discrete dims and zero for effort dims.
+        `at_state`: absolute / discrete dims that drive a state dim take the measured state
+        even after a command (a real robot stopping where it is, not where it was sent).
         state: [B, S] -> [B, A]."""
         state = np.asarray(state)
         out = np.zeros(state.shape[:-1] + (self.action_dim,), dtype=np.float64)
         if last_action is not None:
             out[...] = last_action
+            if at_state:
+                for j, src in enumerate(self.state_source):
+                    if src is not None and self.kinds[src] in ("absolute", "discrete"):
+                        scale = 1.0 if self.scale is None else self.scale[src]
+                        out[..., src] = state[..., j] / scale
         else:
             for j, src in enumerate(self.state_source):
                 if src is not None and self.kinds[src] != "effort":

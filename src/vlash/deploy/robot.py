@@ -26,28 +26,6 @@ from vlash.runtime.adapters import LeRobotRobot
 log = logging.getLogger(__name__)
 
 
-def hold_action(
-    space: ActionSpace, state: np.ndarray, last_action: np.ndarray | None
-) -> np.ndarray:
-    """Stay where the robot is now: absolute / discrete dims that drive a state dim take
-    its measured value (in action units: divided by the dim's scale), delta dims are zero
-    (or their `hold`), any other dim keeps its last command (before any: its `hold`)."""
-    state = np.asarray(state, dtype=np.float64)
-    out = np.zeros(state.shape[:-1] + (space.action_dim,), dtype=np.float64)
-    if last_action is not None:
-        out[...] = last_action
-    for j, src in enumerate(space.state_source):
-        if src is not None and space.kinds[src] not in ("delta", "effort"):
-            scale = 1.0 if space.scale is None else space.scale[src]
-            out[..., src] = state[..., j] / scale
-    out[..., space.delta_mask] = 0.0
-    if space.hold is not None:
-        for i, v in enumerate(space.hold):
-            if v is not None and (last_action is None or space.kinds[i] == "delta"):
-                out[..., i] = v
-    return out
-
-
 class DeployRobot:
     """Robot + Episodic for the engine, around a connected `LeRobotRobot`."""
 
@@ -111,7 +89,7 @@ class DeployRobot:
     def send_action(self, action: np.ndarray) -> None:
         action = np.asarray(action, dtype=np.float64)
         if not self.inner.cameras_ok and self.last_state is not None:
-            action = hold_action(self.action_space, self.last_state, self.last_sent)
+            action = self.action_space.hold_action(self.last_state, self.last_sent, at_state=True)
             self.held_ticks += 1
         if self.first_action_s is None:
             self.first_action_s = time.perf_counter() - self.t0
@@ -148,7 +126,7 @@ class DeployRobot:
                 except Exception as e:  # the hold is still sent, from the last state read
                     log.warning("could not read the robot before the hold: %s", e)
                 if state is not None:
-                    hold = hold_action(self.action_space, state, self.last_sent)
+                    hold = self.action_space.hold_action(state, self.last_sent, at_state=True)
                     self.inner.send_action(hold)
                     self.final_action = hold
                     if return_to_initial and self.initial_state is not None:
@@ -160,7 +138,7 @@ class DeployRobot:
     def _return(self, start: np.ndarray, fps: float, duration_s: float) -> None:
         """Interpolate from the hold to the initial position (dims that track a state)."""
         assert self.initial_state is not None
-        target = hold_action(self.action_space, self.initial_state, start)
+        target = self.action_space.hold_action(self.initial_state, start, at_state=True)
         steps = max(1, int(duration_s * fps))
         for i in range(1, steps + 1):
             a = start + (target - start) * (i / steps)
