@@ -2,7 +2,7 @@ import numpy as np
 import pytest
 
 from vlash.core.action_space import ActionSpace
-from vlash.core.quantize import num_macro_actions, quantize
+from vlash.core.quantize import dequantize, num_macro_actions, quantize
 
 
 def test_integer_q_delta_sums_groups():
@@ -85,3 +85,33 @@ def test_a_macro_action_beyond_the_bounds_is_refused():
     with pytest.raises(ValueError, match=r"q=2 .* delta dim 1 reach 1\.6.*high=1"):
         quantize(chunk, 2.0, space)
     np.testing.assert_array_equal(quantize(chunk, 1.0, space), chunk)  # q=1: unchanged
+
+
+@pytest.mark.parametrize("q", [1.0, 2.0, 3.0, 4.0])
+def test_dequantize_inverts_quantize_for_integer_q(q):
+    """Requantizing the dequantized chunk gives the same macro-actions (delta, absolute and
+    a discrete dim), so RTC's frozen prefix in policy steps executes the same motion."""
+    space = ActionSpace(
+        kinds=("delta", "absolute", "discrete"), state_dim=3, state_source=(0, 1, 2)
+    )
+    chunk = np.random.default_rng(0).normal(size=(2, 16, 3))
+    chunk[..., 2] = chunk[..., 2] > 0
+    macro = quantize(chunk, q, space)
+    steps = dequantize(macro, q, space, 16)
+    assert steps.shape == (2, 16, 3)
+    np.testing.assert_allclose(quantize(steps, q, space), macro, atol=1e-12)
+
+
+def test_dequantize_fractional_q_follows_a_linear_path_and_partial_input():
+    space = ActionSpace(kinds=("delta", "absolute"), state_dim=2, state_source=(0, 1))
+    h = 12
+    chunk = np.stack([np.full(h, 0.25), 0.1 * np.arange(1, h + 1)], axis=-1)[None]
+    steps = dequantize(quantize(chunk, 1.5, space), 1.5, space, h)
+    np.testing.assert_allclose(steps[:, :, 0], chunk[:, :, 0])  # constant velocity: exact
+    # absolute: exact once the first macro-action has ended (before it X is held)
+    np.testing.assert_allclose(steps[:, 1:, 1], chunk[:, 1:, 1])
+    assert steps[0, 0, 1] == pytest.approx(0.15)
+    # 3 pending macro-actions at q = 1.5 cover floor(4.5) = 4 policy steps
+    assert dequantize(quantize(chunk, 1.5, space)[:, :3], 1.5, space, h).shape == (1, 4, 2)
+    with pytest.raises(ValueError, match="macro must be"):
+        dequantize(np.zeros((1, 3, 5)), 2.0, space, h)

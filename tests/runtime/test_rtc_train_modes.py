@@ -91,12 +91,29 @@ def test_a_policy_without_prefix_support_is_refused_at_start():
     for mode in ("rtc_train", "vlash_rtc_train"):
         with pytest.raises(ValueError, match="supports_prefix"):
             run(mode, EchoPolicy())
-        with pytest.raises(ValueError, match="quantization"):
-            EngineConfig(mode=mode, quantization=2.0)
     assert (
         PolicySpec.of(PrefixEcho()).supports_prefix
         and not PolicySpec.of(EchoPolicy()).supports_prefix
     )
+
+
+@pytest.mark.parametrize("mode", ["rtc", "rtc_train", "vlash_rtc_train"])
+def test_quantized_prefix_is_handed_in_the_policys_own_steps(mode):
+    """q = 2: the robot executes macro-actions (pairs of policy actions summed); the policy
+    gets the pending ones back as policy steps, delay and K scaled by q, and those steps
+    requantized are exactly what the robot executes during the inference."""
+    tl, pol, robot = run(mode, PrefixEcho(), delay=1, k=2, ticks=10, quantization=2.0)
+    guided = [(rec, g) for rec, (_, g) in zip(tl.inferences, pol.calls, strict=True) if g]
+    assert guided
+    for rec, g in guided:
+        assert (g.delay, g.execution_horizon, g.num_valid) == (2, 4, 4)
+        assert g.prev_actions.shape == (1, 8, 1)
+        sent = np.stack(robot.sent[rec.start_tick : rec.start_tick + 1], axis=1)
+        pending = g.prev_actions[:, :2]  # the frozen prefix, 2 policy steps = 1 macro-action
+        np.testing.assert_allclose(pending.sum(axis=1, keepdims=True), sent)
+    # the first guided call: chunk 0 = 0..7 -> macro-actions 1, 5, 9, 13; after 2 executed,
+    # the pending ones (9, 13) back in policy steps as their halves
+    np.testing.assert_allclose(guided[0][1].prev_actions[0, :4, 0], [4.5, 4.5, 6.5, 6.5])
 
 
 def _guide() -> RTCGuidance:

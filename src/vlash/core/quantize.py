@@ -106,3 +106,43 @@ def _check_bounds(macro: np.ndarray, q: float, space: ActionSpace) -> None:
                     f"{worst:.4g}, beyond the env's clip {name}={bound[i]:g}: the robot cannot "
                     "move that far in one tick; use a smaller q"
                 )
+
+
+def dequantize(macro: np.ndarray, q: float, space: ActionSpace, horizon: int) -> np.ndarray:
+    """Macro-actions back to the policy's own action steps: [..., n, A] (n macro-actions,
+    the first starting at policy time 0) -> [..., m, A] with m = min(horizon, floor(n q)).
+
+    The inverse of `quantize` on the trajectory: absolute dims are the commanded position
+    X(τ) re-sampled at τ = 1..m (linear between the macro-actions' end times; before the
+    first one, X is unknown and the first macro-action is held), delta dims the increments
+    of the cumulative displacement P(τ) re-sampled the same way (a macro-action's motion
+    spread evenly over its q steps; exact for integer q), discrete and effort dims the
+    macro-action whose interval holds τ. Used to hand RTC the previous chunk's pending
+    macro-actions in the policy's step space (`Engine`), where its frozen prefix lives.
+    """
+    _check_q(q)
+    macro = np.asarray(macro, dtype=np.float64)
+    if macro.ndim < 2 or macro.shape[-1] != space.action_dim:
+        raise ValueError(f"macro must be [..., n, {space.action_dim}], got shape {macro.shape}")
+    n = macro.shape[-2]
+    m = min(horizon, math.floor(n * q + 1e-9))
+    if q == 1.0:
+        return macro[..., :m, :].copy()
+    ends = np.minimum(np.arange(1, n + 1) * q, horizon)  # τ_1..τ_n, as `macro_times`
+    times = np.arange(1, m + 1, dtype=np.float64)
+    out = np.empty(macro.shape[:-2] + (m, macro.shape[-1]), dtype=np.float64)
+    lead = macro.shape[:-2]
+    flat = macro.reshape(-1, n, macro.shape[-1])
+    res = out.reshape(-1, m, macro.shape[-1])
+    cover = np.minimum(np.ceil(times / q - 1e-9).astype(int) - 1, n - 1)  # macro holding τ
+    for i, kind in enumerate(space.kinds):
+        for r in range(flat.shape[0]):
+            col = flat[r, :, i]
+            if kind == "delta":
+                cum = np.interp(np.r_[0.0, times], np.r_[0.0, ends], np.r_[0.0, np.cumsum(col)])
+                res[r, :, i] = np.diff(cum)
+            elif kind == "absolute":
+                res[r, :, i] = np.interp(times, ends, col)
+            else:
+                res[r, :, i] = col[cover]
+    return res.reshape(lead + (m, macro.shape[-1]))

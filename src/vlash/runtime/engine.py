@@ -14,17 +14,18 @@ action is a stall, recorded with its reason.
 from __future__ import annotations
 
 import logging
+import math
 import time
 from collections import deque
 from collections.abc import Iterable
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Literal, get_args
 
 import numpy as np
 
 from vlash.core import features
 from vlash.core.offsets import select_offset_steps
-from vlash.core.quantize import num_macro_actions, quantize
+from vlash.core.quantize import dequantize, num_macro_actions, quantize
 from vlash.core.rollforward import ActionRollForward, StateEstimator
 from vlash.runtime.errors import (
     ChunkError,
@@ -40,6 +41,7 @@ from vlash.runtime.interfaces import (
     InferenceRequest,
     InferenceResult,
     Robot,
+    RTCGuidance,
     Worker,
 )
 from vlash.runtime.modes import (
@@ -70,8 +72,9 @@ class EngineConfig:
     trigger: Trigger = "period"
     """period: start an inference every K ticks; back_to_back: as soon as the last one lands."""
     quantization: float = 1.0
-    """q >= 1: macro-actions per chunk = ceil(H / q). Not combinable with rtc, rtc_train or
-    vlash_rtc_train."""
+    """q >= 1: macro-actions per chunk = ceil(H / q). With rtc, rtc_train and vlash_rtc_train
+    the pending macro-actions are handed to the policy back in its own action steps
+    (`dequantize`: exact for integer q, interpolated for fractional q)."""
     on_starvation: OnStarvation = "hold"
     """hold: send the hold action when no chunk covers a tick; stop: end the run there."""
     on_bad_chunk: OnBadChunk = "raise"
@@ -107,11 +110,6 @@ class EngineConfig:
         for name, value, valid in checks:
             if value not in valid:
                 raise ValueError(f"unknown {name} {value!r}; valid: {list(valid)}")
-        if self.mode in ("rtc", *PREFIX_MODES) and self.quantization != 1.0:
-            raise ValueError(
-                f"quantization is not supported with {self.mode}: its frozen prefix is defined "
-                "in the policy's own action steps"
-            )
         if self.latency_window < 1:
             raise ValueError("latency_window must be >= 1")
         if not 0.0 <= self.latency_percentile <= 100.0:
@@ -280,11 +278,31 @@ class Engine:
         replaced by the one the mode chose, the measured one kept beside it when they differ).
         This is all VLASH adds to an inference call."""
         cond = self.mode.condition(view, state, self.estimator, obs)
+        if cond.rtc is not None and self.config.quantization != 1.0:
+            cond = replace(cond, rtc=self._guidance_in_policy_steps(cond.rtc))
         policy_obs = dict(obs)
         policy_obs[features.STATE] = cond.state.astype(np.float32)
         if cond.pending > 0:
             policy_obs[features.OBSERVED_STATE] = state.astype(np.float32)
         return cond, policy_obs
+
+    def _guidance_in_policy_steps(self, g: RTCGuidance) -> RTCGuidance:
+        """The mode aligns the previous chunk in ticks, i.e. macro-actions; RTC's frozen
+        prefix (and training-time RTC's clean prefix) live in the policy's own action steps:
+        macro-action i spans policy time (i q, (i+1) q], so d pending macro-actions are the
+        first floor(d q) policy steps and K executed ones floor(K q)."""
+        q, h = self.config.quantization, self.policy_horizon
+        steps = dequantize(np.asarray(g.prev_actions)[:, : g.num_valid], q, self.space, h)
+        prev = np.zeros(steps.shape[:1] + (h,) + steps.shape[2:], dtype=np.float64)
+        prev[:, : steps.shape[1]] = steps
+        n = steps.shape[1]
+        return replace(
+            g,
+            prev_actions=prev,
+            num_valid=n,
+            delay=min(math.floor(g.delay * q + 1e-9), n),
+            execution_horizon=min(math.floor(g.execution_horizon * q + 1e-9), h),
+        )
 
     # ---------------------------------------------------------------------------------
     def run(
