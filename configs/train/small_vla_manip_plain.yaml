@@ -1,14 +1,16 @@
 # small_vla on the MuJoCo manipulation suite (vlash.sim.manip), plain fine-tuning (Delta_max = 0): the sync / naive / RTC / vlash_no_offsets policy.
-# Demonstrations: python -m vlash.bench.manipulation --record-only (a LeRobotDataset v3.0
-# with video at outputs/manip/dataset), read with LeRobot's own loading path.
+# Demonstrations: `vlash bench manipulation --train` records them (160 per task, DART-style
+# drift in the free moves: a LeRobotDataset v3.0 with video at outputs/manip/dataset), read
+# with LeRobot's own loading path. Image encoder: spatial-softmax keypoints (also fed to the
+# state token) with +-2 px shift augmentation; see PolicyConfig.image_encoder / image_shift.
 # Absolute joint targets + a discrete gripper; state_from=action: for d >= 1 the state is the
 # last pending command, which is what the engine's roll-forward gives an absolute action.
-# Effective batch 32 (targets per step) = batch_size * (max_offset + 1).
+# 16 observations per step.
 output_dir: outputs/manip/checkpoints/small_vla-plain
-steps: 900
-batch_size: 32
-save_every: 900
-keep_last_n: 1
+steps: 5000
+batch_size: 16
+save_every: 2500
+keep_last_n: 2
 log_every: 50
 num_threads: 1
 dataset:
@@ -28,10 +30,13 @@ policy:
   width: 64
   depth: 2
   heads: 4
+  image_encoder: keypoints
+  keypoints: 16
+  image_shift: 2
 optimizer:
   lr: 1.0e-3
   betas: [0.9, 0.95]
   weight_decay: 1.0e-10
-  warmup_steps: 100
-  decay_steps: 900
+  warmup_steps: 200
+  decay_steps: 5000
   decay_lr: 5.0e-5

@@ -18,8 +18,8 @@ ROW_KEYS = {"task", "method", "delay", "q", "success_rate", "ci95", "n", "comple
 
 
 def test_grid_rules():
-    assert not bench.runnable("rtc", 1, 2.0)  # the engine refuses RTC with quantization
-    assert bench.runnable("rtc", 1, 1.0)
+    assert bench.runnable("rtc", 1, 2.0) and bench.runnable("rtc", 1, 1.0)
+    assert not bench.runnable("rtc", 3, 3.0, horizon=8)  # K + Δ > ceil(H / q)
     assert not bench.runnable("naive", 3, 3.0, horizon=8)  # K + Δ > ceil(H / q)
     assert bench.runnable("naive", 3, 3.0, horizon=16)
     assert not bench.runnable("vlash_no_offsets", 1, 1.0, policy="planner")
@@ -46,9 +46,9 @@ def test_bench_manipulation_end_to_end(tmp_path, capsys):
     rows = payload["results"]
     assert all(set(r) >= ROW_KEYS for r in rows)
     small = {(r["method"], r["delay"], r["q"]) for r in rows if r["policy"] == "small_vla"}
-    # every method at every point, except RTC with quantization (refused by the engine)
-    assert ("rtc", 1, 1.0) in small and ("rtc", 1, 2.0) not in small
-    assert ("vlash", 1, 2.0) in small and ("sync", 1, 1.0) in small and len(small) == 11
+    # every method at every point, RTC with quantization included
+    assert ("rtc", 1, 1.0) in small and ("rtc", 1, 2.0) in small
+    assert ("vlash", 1, 2.0) in small and ("sync", 1, 1.0) in small and len(small) == 12
     planner = {r["method"] for r in rows if r["policy"] == "planner"}
     assert planner == {"sync", "naive", "vlash", "vlash_lag"}
     assert {t["policy"] for t in payload["targets"]} == {"small_vla", "planner"}

@@ -10,9 +10,9 @@ K = max(Δ, 1) macro-actions per chunk. Methods (`METHODS`: engine mode, checkpo
     sync              engine sync: the robot waits Δ ticks for every chunk, plain checkpoint
     naive             engine naive (chunk from the observation at request time, its first Δ
                       actions skipped), plain checkpoint
-    rtc               engine rtc (exact RTC guided sampling), plain checkpoint; q = 1 only:
-                      the engine refuses quantization with RTC (its frozen prefix is in the
-                      policy's own action steps), so q > 1 points are not run
+    rtc               engine rtc (exact RTC guided sampling), plain checkpoint; with q > 1
+                      the pending macro-actions are handed back in the policy's own steps
+                      (`vlash.core.quantize.dequantize`), where RTC's frozen prefix lives
     vlash             engine vlash (state rolled forward over the pending actions), checkpoint
                       fine-tuned with offsets + shared observation (Δmax = 3)
     vlash_no_offsets  engine vlash with the plain checkpoint (the ablation)
@@ -83,6 +83,13 @@ demonstrations behind the shipped checkpoints (rms roll-forward error over Δ = 
 gripper is discrete, 1)."""
 
 
+DEMO_EPISODES = 160
+"""Expert demonstrations per task behind the shipped checkpoints."""
+DEMO_DRIFT = 0.15
+"""`ExpertConfig.drift` of those demonstrations (rad): DART-style disturbances in the free
+moves, so the policy learns to find the cube in the image (see `ExpertConfig.drift`)."""
+
+
 def execution_horizon(delay: int) -> int:
     """K macro-actions executed per chunk: max(Δ, 1) (the inference lands as K run out)."""
     return max(delay, 1)
@@ -96,12 +103,10 @@ PLANNER_METHODS = ("sync", "naive", "vlash", "vlash_lag")
 def runnable(
     method: str, delay: int, q: float, horizon: int = 16, policy: str = "small_vla"
 ) -> bool:
-    """Whether the engine runs this point: RTC only without quantization; naive / RTC need
-    K + Δ <= ceil(H / q); the planner only in `PLANNER_METHODS`."""
+    """Whether the engine runs this point: naive / RTC need K + Δ <= ceil(H / q); the
+    planner only in `PLANNER_METHODS`."""
     m = METHODS[method]
     if policy == "planner" and method not in PLANNER_METHODS:
-        return False
-    if m.mode == "rtc" and q != 1.0:
         return False
     macro = math.ceil(horizon / q - 1e-9)
     k = execution_horizon(delay)
@@ -406,13 +411,16 @@ def train(out: Path, episodes_per_task: int, steps: int | None = None) -> dict[s
     import draccus
 
     from vlash.sim.manip.dataset import record
+    from vlash.sim.manip.expert import ExpertConfig
     from vlash.training import trainer
     from vlash.training.config import TrainConfig
 
     info: dict[str, Any] = {}
     root = out / "dataset"
     if not (root / "meta" / "info.json").exists():
-        stats = record(root, episodes_per_task=episodes_per_task)
+        stats = record(
+            root, episodes_per_task=episodes_per_task, expert_config=ExpertConfig(drift=DEMO_DRIFT)
+        )
         info["record"] = {
             "expert_success": stats.expert_success,
             "episodes": stats.kept,
@@ -455,7 +463,7 @@ def main(argv: list[str] | None = None) -> int:
                    help="directory with small_vla-{plain,offsets} (default: out/checkpoints "
                    "when --train, else the shipped ones)")  # fmt: skip
     p.add_argument("--train", action="store_true", help="record the demos and retrain first")
-    p.add_argument("--episodes", type=int, default=64, help="--train: demos per task")
+    p.add_argument("--episodes", type=int, default=DEMO_EPISODES, help="--train: demos per task")
     p.add_argument("--steps", type=int, default=None, help="--train: override the configs' steps")
     p.add_argument("--tasks", default=",".join(TASKS))
     p.add_argument("--policies", default=",".join(POLICIES), help="small_vla, planner")

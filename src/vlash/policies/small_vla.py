@@ -50,18 +50,26 @@ class SmallVLAConfig:
     num_steps: int = 10
     max_positions: int = 1024
     attention: Literal["packed", "mask"] = "packed"
-    encoder: Literal["patch", "conv"] = "patch"
+    encoder: Literal["patch", "conv", "keypoints"] = "patch"
     """Image encoder: "patch" = one linear patch embedding (ViT's); "conv" = a 3x3
     convolution (`stem_channels`, GELU) before it, so objects a pixel or two wide (a puck
-    and its motion trail at 32 px) are detected before they are pooled into a patch."""
+    and its motion trail at 32 px) are detected before they are pooled into a patch;
+    "keypoints" = two 3x3 convolutions, then the patches plus `keypoints` spatial-softmax
+    tokens per camera (Levine et al. 2016; robomimic's and Diffusion Policy's image head):
+    each is the expected pixel position of one learned feature map, so where a small object
+    is reaches the transformer as coordinates with sub-patch precision (a cube a few pixels
+    wide, to be grasped within a centimetre)."""
     stem_channels: int = 32
+    keypoints: int = 16
+    """Spatial-softmax tokens per camera (encoder "keypoints" only)."""
     max_prefix: int = 0
     """Training-time RTC (`vlash.core.rtc_train`): the longest clean action prefix the model
     was trained to condition on (0: none; the policy then refuses prefixes)."""
 
     @property
     def num_image_tokens(self) -> int:
-        return self.num_cameras * (self.image_size // self.patch_size) ** 2
+        extra = self.keypoints if self.encoder == "keypoints" else 0
+        return self.num_cameras * ((self.image_size // self.patch_size) ** 2 + extra)
 
     @property
     def prefix_len(self) -> int:
@@ -117,6 +125,25 @@ class Block(nn.Module):
         return x + self.mlp(self.ln2(x))
 
 
+class SpatialSoftmax(nn.Module):
+    """Feature maps [B, C, h, w] -> K keypoints [B, K, 2]: a 1x1 convolution to K maps, a
+    softmax over each map's pixels (learned temperature), the expected (y, x) in [-1, 1]."""
+
+    def __init__(self, channels: int, keypoints: int):
+        super().__init__()
+        self.proj = nn.Conv2d(channels, keypoints, 1)
+        self.log_temperature = nn.Parameter(torch.zeros(()))
+
+    def forward(self, feats: Tensor) -> Tensor:
+        maps = self.proj(feats)
+        b, k, h, w = maps.shape
+        attn = torch.softmax(maps.flatten(2) / self.log_temperature.exp(), dim=-1)  # [B, K, hw]
+        ys = torch.linspace(-1.0, 1.0, h, device=feats.device, dtype=feats.dtype)
+        xs = torch.linspace(-1.0, 1.0, w, device=feats.device, dtype=feats.dtype)
+        grid = torch.stack(torch.meshgrid(ys, xs, indexing="ij"), dim=-1).reshape(h * w, 2)
+        return attn @ grid
+
+
 class SmallVLA(nn.Module):
     """The network. Inputs are already normalized; see `SmallVLAPolicy` for raw observations."""
 
@@ -128,11 +155,28 @@ class SmallVLA(nn.Module):
         self.tokenizer = ByteTokenizer(c.max_text_len)
         self.stem: nn.Module = nn.Identity()
         channels = 3
+        self.keypoints: SpatialSoftmax | None = None
         if c.encoder == "conv":
             self.stem = nn.Sequential(nn.Conv2d(3, c.stem_channels, 3, padding=1), nn.GELU())
             channels = c.stem_channels
+        elif c.encoder == "keypoints":
+            self.stem = nn.Sequential(
+                nn.Conv2d(3, c.stem_channels, 3, padding=1),
+                nn.GELU(),
+                nn.Conv2d(c.stem_channels, c.stem_channels, 3, padding=1),
+                nn.GELU(),
+            )
+            channels = c.stem_channels
+            self.keypoints = SpatialSoftmax(channels, c.keypoints)
+            self.keypoint_in = nn.Linear(2, c.width)
+            self.keypoint_id = nn.Parameter(0.02 * torch.randn(c.keypoints, c.width))
+            # every state token also gets all keypoints (Diffusion Policy's global
+            # conditioning): where the object is sits next to where the arm is
+            self.keypoint_state = nn.Linear(2 * c.keypoints * c.num_cameras, c.width)
         elif c.encoder != "patch":
-            raise ValueError(f"unknown encoder {c.encoder!r}; valid: ['conv', 'patch']")
+            raise ValueError(
+                f"unknown encoder {c.encoder!r}; valid: ['conv', 'keypoints', 'patch']"
+            )
         self.patch = nn.Conv2d(channels, c.width, c.patch_size, stride=c.patch_size)
         self.camera = nn.Parameter(torch.zeros(c.num_cameras, 1, c.width))
         self.text = nn.Embedding(ByteTokenizer.vocab_size, c.width)
@@ -152,21 +196,40 @@ class SmallVLA(nn.Module):
         self, images: Tensor, text_ids: Tensor, text_valid: Tensor
     ) -> tuple[Tensor, Tensor]:
         """images [B, cams, 3, h, w] in [0, 1]; text [B, T] -> tokens [B, P, D], valid [B, P]."""
+        tokens, valid, _ = self.encode_observation(images, text_ids, text_valid)
+        return tokens, valid
+
+    def encode_observation(
+        self, images: Tensor, text_ids: Tensor, text_valid: Tensor
+    ) -> tuple[Tensor, Tensor, Tensor | None]:
+        """`embed_prefix` plus the state-token conditioning [B, D] of the "keypoints"
+        encoder (None for the others), from one pass of the image stem."""
         b, cams = images.shape[:2]
         if cams != self.config.num_cameras:
             raise ValueError(f"expected {self.config.num_cameras} cameras, got {cams}")
-        x = self.patch(self.stem(images.flatten(0, 1) * 2.0 - 1.0)).flatten(2).transpose(1, 2)
+        feats = self.stem(images.flatten(0, 1) * 2.0 - 1.0)
+        x = self.patch(feats).flatten(2).transpose(1, 2)
+        context = None
+        if self.keypoints is not None:
+            points = self.keypoints(feats)  # [B*cams, K, 2]
+            x = torch.cat([x, self.keypoint_in(points) + self.keypoint_id], dim=1)
+            context = self.keypoint_state(points.reshape(b, -1))
         x = (x.reshape(b, cams, -1, x.shape[-1]) + self.camera).flatten(1, 2)
         tokens = torch.cat([x, self.text(text_ids)], dim=1)
         valid = torch.cat(
             [torch.ones(b, x.shape[1], dtype=torch.bool, device=x.device), text_valid], dim=1
         )
-        return tokens, valid
+        return tokens, valid, context
 
-    def embed_branches(self, state: Tensor, x_t: Tensor, t: Tensor) -> Tensor:
+    def embed_branches(
+        self, state: Tensor, x_t: Tensor, t: Tensor, context: Tensor | None = None
+    ) -> Tensor:
         """state [B, N, S], noisy actions [B, N, H, A], time [B, N] (per branch) or
-        [B, N, H] (per action token: training-time RTC) -> [B, N, 1 + H, D]."""
+        [B, N, H] (per action token: training-time RTC), context [B, D] added to every
+        state token (`encode_observation`) -> [B, N, 1 + H, D]."""
         s = self.state_in(state)[:, :, None]
+        if context is not None:
+            s = s + context[:, None, None]
         a = self.action_in(x_t)
         te = _flow.time_embedding(t, self.config.width)
         te = (te if t.dim() == 3 else te[:, :, None]).expand_as(a)
@@ -208,10 +271,13 @@ class SmallVLA(nn.Module):
         state [B, N, S], actions [B, N, H, A], padding [B, N, H], branch_valid [B, N], and
         for training-time RTC prefix_len [B, N] (those first actions clean at t = 1, no loss).
         Each branch gets its own noise and time; the loss is the mean over valid branches."""
-        prefix, pv = self.embed_prefix(batch["images"], batch["text_ids"], batch["text_valid"])
+        prefix, pv, context = self.encode_observation(
+            batch["images"], batch["text_ids"], batch["text_valid"]
+        )
 
         def velocity_fn(x_t: Tensor, t: Tensor) -> Tensor:
-            return self.velocity(prefix, pv, self.embed_branches(batch[_features.STATE], x_t, t))
+            branches = self.embed_branches(batch[_features.STATE], x_t, t, context)
+            return self.velocity(prefix, pv, branches)
 
         return _flow.flow_matching_loss(
             velocity_fn,
@@ -255,7 +321,7 @@ class SmallVLA(nn.Module):
         calls run only the suffix, and are differentiable in x_t (for RTC's VJP)."""
         c = self.config
         b = state.shape[0]
-        prefix, pv = self.embed_prefix(images, text_ids, text_valid)
+        prefix, pv, context = self.encode_observation(images, text_ids, text_valid)
         p = prefix.shape[1]
         layout = _packing.PackedLayout(p, c.branch_len, 1)
         pos = self._positions(layout, pv)
@@ -283,7 +349,8 @@ class SmallVLA(nn.Module):
             )
 
         def velocity_fn(x_t: Tensor, t: Tensor) -> Tensor:
-            s = self.embed_branches(state[:, None], x_t[:, None], t[:, None])[:, 0] + pos[:, p:]
+            s = self.embed_branches(state[:, None], x_t[:, None], t[:, None], context)[:, 0]
+            s = s + pos[:, p:]
             for i, blk in enumerate(self.blocks):
                 s = blk(s, i, suffix_attn)
             return self.action_out(self.ln_out(s))[:, 1:]
@@ -302,6 +369,33 @@ def images_to_tensor(
     if not out:
         raise ValueError(f"no '{_features.IMAGES_PREFIX}*' keys in the batch: {sorted(batch)}")
     return torch.stack(out, dim=1)
+
+
+def augment(
+    inputs: dict[str, Tensor], state_noise: float, image_shift: int, generator: torch.Generator
+) -> dict[str, Tensor]:
+    """Training augmentations of `prepare_batch`'s output (see `PolicyConfig.state_noise`,
+    `image_shift`): Gaussian noise on the normalized state of every branch, and each sample's
+    images shifted by up to `image_shift` pixels (replicate padding, random crop). Drawn from
+    `generator`, so a resumed run draws the same."""
+    out = dict(inputs)
+    if state_noise > 0:
+        state = out[_features.STATE]
+        noise = torch.randn(state.shape, generator=generator, device=state.device)
+        out[_features.STATE] = state + state_noise * noise
+    if image_shift > 0:
+        images = out["images"]  # [B, cams, 3, h, w]
+        b, cams, c, h, w = images.shape
+        pad = F.pad(images.flatten(0, 1), (image_shift,) * 4, mode="replicate")
+        offsets = torch.randint(
+            0, 2 * image_shift + 1, (b * cams, 2), generator=generator, device=images.device
+        )
+        rows = offsets[:, 0, None] + torch.arange(h, device=images.device)  # [B*cams, h]
+        cols = offsets[:, 1, None] + torch.arange(w, device=images.device)
+        idx = torch.arange(b * cams, device=images.device)[:, None, None]
+        crop = pad.permute(0, 2, 3, 1)[idx, rows[:, :, None], cols[:, None, :]]  # [.., h, w, 3]
+        out["images"] = crop.permute(0, 3, 1, 2).reshape(b, cams, c, h, w)
+    return out
 
 
 def prepare_batch(

@@ -89,8 +89,20 @@ class PolicyConfig:
     max_text_len: int = 24
     depth: int = 2
     heads: int = 4
-    image_encoder: Literal["patch", "conv"] = "patch"
-    """SmallVLAConfig.encoder: linear patches, or a 3x3 conv stem before them."""
+    image_encoder: Literal["patch", "conv", "keypoints"] = "patch"
+    """SmallVLAConfig.encoder: linear patches, a 3x3 conv stem before them, or a two-layer
+    conv stem with spatial-softmax keypoint tokens beside the patches."""
+    keypoints: int = 16
+    """SmallVLAConfig.keypoints: spatial-softmax tokens per camera (image_encoder=keypoints)."""
+    state_noise: float = 0.0
+    """small_vla training only: std of Gaussian noise on the normalized state input. With
+    joint positions as state and few demos, a policy can predict most of a chunk from where
+    the arm already is and never learn to read the camera (the copycat problem of behaviour
+    cloning); noise on the state makes the image the reliable cue."""
+    image_shift: int = 0
+    """small_vla training only: random shift of each image by up to this many pixels
+    (replicate padding, then a random crop back to size; DrQ's / Diffusion Policy's crop
+    augmentation) so few demonstrations still teach positions, not pixels."""
     # flow_mixer sizes (the RTC paper's MLP-Mixer)
     num_blocks: int = 4
     token_hidden: int = 32

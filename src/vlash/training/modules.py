@@ -32,17 +32,27 @@ class SmallVLATrainable(nn.Module):
     model: Any
 
     def __init__(
-        self, model: nn.Module, config: _small_vla.SmallVLAConfig, normalizer: _small_vla.Normalizer
+        self,
+        model: nn.Module,
+        config: _small_vla.SmallVLAConfig,
+        normalizer: _small_vla.Normalizer,
+        *,
+        state_noise: float = 0.0,
+        image_shift: int = 0,
     ):
         super().__init__()
         self.model = model
         self.vla_config = config
         self.normalizer = normalizer
+        self.state_noise = state_noise
+        self.image_shift = image_shift
 
     def forward(self, batch: dict[str, Any], seed: int) -> dict[str, torch.Tensor]:
         device = next(self.model.parameters()).device
         inputs = _small_vla.prepare_batch(batch, self.vla_config, self.normalizer, device)
         g = torch.Generator(device=device).manual_seed(seed)
+        if self.training:
+            inputs = _small_vla.augment(inputs, self.state_noise, self.image_shift, g)
         out = self.model.loss(inputs, generator=g)
         return {"loss": out.loss, "valid_branches": out.valid.sum()}
 
@@ -108,6 +118,7 @@ def _small_vla_trainable(cfg: TrainConfig, dataset: _offsets.OffsetDataset) -> S
                 depth=p.depth,
                 heads=p.heads,
                 encoder=p.image_encoder,
+                keypoints=p.keypoints,
                 **{k: v for k, v in sizes.items() if v is not None},
             )
         )
@@ -116,7 +127,9 @@ def _small_vla_trainable(cfg: TrainConfig, dataset: _offsets.OffsetDataset) -> S
     vla_config = model.config
     if cfg.lora.enabled:
         model = _lora.apply_lora(model, cfg.lora)
-    return SmallVLATrainable(model, vla_config, normalizer)
+    return SmallVLATrainable(
+        model, vla_config, normalizer, state_noise=p.state_noise, image_shift=p.image_shift
+    )
 
 
 def _flow_mixer_trainable(

@@ -13,7 +13,13 @@ pytest.importorskip("mujoco")
 
 from vlash.core.quantize import quantize  # noqa: E402
 from vlash.sim.manip import ik, scene  # noqa: E402
-from vlash.sim.manip.expert import ManipExpert, rollout  # noqa: E402
+from vlash.sim.manip.expert import (  # noqa: E402
+    DRIFT_PHASES,
+    PHASES,
+    ExpertConfig,
+    ManipExpert,
+    rollout,
+)
 from vlash.sim.manip.tasks import (  # noqa: E402
     GRIPPER,
     IMAGE_KEY,
@@ -109,3 +115,30 @@ def test_holding_still_fails_and_times_out():
         task.send_action(hold)
     assert not task.success().any()
     assert (task.completion_ticks() == 10).all()
+
+
+def test_drift_disturbs_the_free_moves_only_and_the_labels_stay_clean():
+    """DART-style demos: the arm is sent target + drift in the free moves, the recorded
+    action is the expert's clean target, the drift is gone by the grasp, and it still works."""
+    task = make_manip_task("pick_place", 4, seed=6, config=NO_RENDER)
+    expert = ManipExpert(task, ExpertConfig(drift=0.15), seed=6)
+    task.reset(6)
+    expert.reset()
+    sent, labels, phases = [], [], []
+    while not task.done().all():
+        action = expert.act()
+        phases.append(expert.phase.copy())
+        disturbed = action + expert.disturbance()
+        labels.append(action)
+        sent.append(disturbed)
+        task.send_action(disturbed)
+    assert task.success().all()
+    gap = np.abs(np.array(sent) - np.array(labels))  # [T, B, 6]
+    phase = np.array(phases)  # [T, B]
+    free = np.isin(phase, [PHASES.index(p) for p in DRIFT_PHASES])
+    assert gap[free][:, :GRIPPER].mean() > 0.03  # the free moves are disturbed
+    assert (gap[..., GRIPPER] == 0).all()  # never the gripper
+    closing = phase == PHASES.index("close")
+    assert gap[closing].max() < 0.01  # gone before the grasp
+    clean = ManipExpert(task, seed=6)
+    assert (clean.disturbance() == 0).all()  # the default: no drift

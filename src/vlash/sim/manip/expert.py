@@ -38,6 +38,19 @@ class ExpertConfig:
     """Uniform offset of the grasp point (m)."""
     joint_noise: float = 0.004
     """Std of the Gaussian noise on each joint target (rad)."""
+    drift: float = 0.0
+    """DART-style (Laskey et al. 2017) disturbance when recording: in the free moves
+    (`DRIFT_PHASES`) the arm is sent the expert's targets plus a slowly varying offset
+    (an Ornstein-Uhlenbeck process with this stationary std, rad) while the clean targets
+    are recorded; it fades out before each descent. Without it every demo's arm heads
+    straight for its cube, so a policy can read the rest of the plan from where the arm
+    already is and never learns to find the cube in the image (behaviour cloning's
+    copycat problem); with it the labels point back to the cube from off-path states."""
+    drift_ticks: float = 10.0
+    """Correlation time of the drift (ticks)."""
+
+
+DRIFT_PHASES = ("above", "move", "retreat")
 
 
 class ManipExpert:
@@ -60,6 +73,7 @@ class ManipExpert:
         rows = np.arange(n)
         self.yaw = self.task.cube_poses()[rows, self.task.pick, 3]
         self.roll = self.task.state()[:, 4].copy()
+        self.drift = np.zeros((n, GRIPPER))
 
     def _waypoint(self, b: int) -> np.ndarray:
         t, c = self.task, self.config
@@ -112,11 +126,24 @@ class ManipExpert:
             action[:, :GRIPPER] -= t.state()[:, :GRIPPER]
         return action
 
+    def disturbance(self) -> np.ndarray:
+        """[B, 6] this tick's drift added to the sent (not the recorded) action: one OU
+        step in `DRIFT_PHASES`, halved every tick in the others (gone before a grasp)."""
+        c = self.config
+        if c.drift <= 0:
+            return np.zeros((self.task.num_envs, GRIPPER + 1))
+        a = np.exp(-1.0 / c.drift_ticks)
+        free = np.isin(np.asarray(PHASES)[self.phase], DRIFT_PHASES)[:, None]
+        kick = c.drift * np.sqrt(1 - a * a) * self.rng.normal(size=self.drift.shape)
+        self.drift = np.where(free, a * self.drift + kick, 0.5 * self.drift)
+        return np.hstack([self.drift, np.zeros((self.task.num_envs, 1))])
+
 
 def rollout(task: ManipTask, expert: ManipExpert, seed: int | None = None, record: bool = False):
     """Run the expert closed-loop (no delay) until every env is done. Returns (success [B],
     completion ticks [B], frames): frames is a list per tick of (observation, action) when
-    `record`, else empty."""
+    `record`, else empty. With `ExpertConfig.drift` the arm is sent the action plus the
+    expert's disturbance; the frames keep the clean action (the label)."""
     task.reset(seed)
     expert.reset()
     frames = []
@@ -125,5 +152,5 @@ def rollout(task: ManipTask, expert: ManipExpert, seed: int | None = None, recor
         action = expert.act()
         if record:
             frames.append((obs, action, task.done().copy()))
-        task.send_action(action)
+        task.send_action(action + expert.disturbance())
     return task.success(), task.completion_ticks(), frames
