@@ -2,7 +2,9 @@
 # Demonstrations: `vlash bench manipulation --train` records them (160 per task, DART-style
 # drift in the free moves: a LeRobotDataset v3.0 with video at outputs/manip/dataset), read
 # with LeRobot's own loading path. Image encoder: spatial-softmax keypoints (also fed to the
-# state token) with +-2 px shift augmentation; see PolicyConfig.image_encoder / image_shift.
+# state token) with +-2 px shift augmentation, initialized from a pre-training on simulator
+# labels (object positions; `python -m vlash.sim.manip.encoder_pretrain --out
+# outputs/manip/encoder.safetensors`, also run by --train; see its docstring for why).
 # Absolute joint targets + a discrete gripper; state_from=action: for d >= 1 the state is the
 # last pending command, which is what the engine's roll-forward gives an absolute action.
 # 16 observations per step.
@@ -33,6 +35,7 @@ policy:
   image_encoder: keypoints
   keypoints: 16
   image_shift: 2
+  init_encoder: outputs/manip/encoder.safetensors
 optimizer:
   lr: 1.0e-3
   betas: [0.9, 0.95]

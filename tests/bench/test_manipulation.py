@@ -24,6 +24,8 @@ def test_grid_rules():
     assert bench.runnable("naive", 3, 3.0, horizon=16)
     assert not bench.runnable("vlash_no_offsets", 1, 1.0, policy="planner")
     assert bench.execution_horizon(0) == 1 and bench.execution_horizon(3) == 3
+    assert bench.execution_horizon(1, min_k=4) == 4
+    assert not bench.runnable("naive", 3, 3.0, min_k=4)  # K = 4: 4 + 3 > 6 macro-actions
 
 
 def test_shipped_checkpoints_load():

@@ -19,10 +19,13 @@ K = max(Δ, 1) macro-actions per chunk. Methods (`METHODS`: engine mode, checkpo
     vlash_lag         vlash with the servos' lag in the roll-forward (`SERVO_GAIN`, fitted
                       by vlash.core.calibrate on the demos) instead of "state = last target"
 
-Policies: the small VLA (front camera 48 px + joint state + instruction), fine-tuned with
-`vlash train` (configs/train/small_vla_manip_{plain,offsets}.yaml) on scripted-expert
-demonstrations recorded as a LeRobotDataset v3.0 with video. The two small checkpoints ship
-as package data (`SHIPPED_CHECKPOINTS`); `--train` records the demos and retrains them.
+Policies: the small VLA (front camera 48 px + joint state + instruction; spatial-softmax
+keypoint image encoder), fine-tuned with `vlash train`
+(configs/train/small_vla_manip_{plain,offsets}.yaml) on `DEMO_EPISODES` scripted-expert
+demonstrations per task with DART-style drift (`DEMO_DRIFT`), recorded as a LeRobotDataset
+v3.0 with video, its encoder first pre-trained on simulator labels
+(`vlash.sim.manip.encoder_pretrain`). The two small checkpoints ship as package data
+(`SHIPPED_CHECKPOINTS`); `--train` records the demos, pre-trains and retrains them.
 
 Rows of `results`: {task, method, mode, variant, delay, q, K, n, success_rate, ci95,
 completion_ticks, completion_s} (completion: mean over the successful envs of the tick the
@@ -77,10 +80,10 @@ METHODS: dict[str, Method] = {
 
 SERVO_GAIN = (0.708, 0.707, 0.766, 0.722, 0.383, 1.0)
 """Per action dim, the fraction of the gap to its target each joint closes per tick
-(s += gain · (target - s)): fitted by `vlash.core.calibrate.fit_gain` on the 190 expert
-demonstrations behind the shipped checkpoints (rms roll-forward error over Δ = 1 tick: 0.31-
-0.42 of the motion with the last target as the state, 0.03-0.06 with these gains; the
-gripper is discrete, 1)."""
+(s += gain · (target - s)): fitted by `vlash.core.calibrate.fit_gain` on 190 expert
+demonstrations without drift (a property of the simulated servos, not of the demos; rms
+roll-forward error over Δ = 1 tick: 0.31-0.42 of the motion with the last target as the
+state, 0.03-0.06 with these gains; the gripper is discrete, 1)."""
 
 
 DEMO_EPISODES = 160
@@ -90,9 +93,10 @@ DEMO_DRIFT = 0.15
 moves, so the policy learns to find the cube in the image (see `ExpertConfig.drift`)."""
 
 
-def execution_horizon(delay: int) -> int:
-    """K macro-actions executed per chunk: max(Δ, 1) (the inference lands as K run out)."""
-    return max(delay, 1)
+def execution_horizon(delay: int, min_k: int = 1) -> int:
+    """K macro-actions executed per chunk: max(Δ, min_k) (with min_k = 1 the inference lands
+    as the K run out; a larger min_k commits to more of each chunk, `--min-k`)."""
+    return max(delay, min_k)
 
 
 POLICIES = ("small_vla", "planner")
@@ -101,7 +105,12 @@ PLANNER_METHODS = ("sync", "naive", "vlash", "vlash_lag")
 
 
 def runnable(
-    method: str, delay: int, q: float, horizon: int = 16, policy: str = "small_vla"
+    method: str,
+    delay: int,
+    q: float,
+    horizon: int = 16,
+    policy: str = "small_vla",
+    min_k: int = 1,
 ) -> bool:
     """Whether the engine runs this point: naive / RTC need K + Δ <= ceil(H / q); the
     planner only in `PLANNER_METHODS`."""
@@ -109,7 +118,7 @@ def runnable(
     if policy == "planner" and method not in PLANNER_METHODS:
         return False
     macro = math.ceil(horizon / q - 1e-9)
-    k = execution_horizon(delay)
+    k = execution_horizon(delay, min_k)
     return not (m.mode in ("naive", "rtc") and k + delay > macro)
 
 
@@ -123,6 +132,7 @@ def evaluate(
     seed: int,
     trained_offsets: tuple[int, ...] | None,
     policy_name: str = "small_vla",
+    min_k: int = 1,
 ) -> dict[str, Any]:
     """One grid point on `task` (a `ManipTask` batch): reset with `seed`, run every env to
     the end under the engine, read success and completion ticks."""
@@ -133,7 +143,7 @@ def evaluate(
     from vlash.sim.sweep_report import ci95
 
     m = METHODS[method]
-    k = execution_horizon(delay)
+    k = execution_horizon(delay, min_k)
     engine = Engine(
         task,
         SimulatedDelayWorker(policy, delay),
@@ -199,6 +209,7 @@ def sweep(
     log: bool = True,
     episode_steps: int | None = None,
     policies: tuple[str, ...] = POLICIES,
+    min_k: int = 1,
 ) -> list[dict[str, Any]]:
     """Every runnable (policy, task, method, Δ, q) point; the same seed (initial layouts)
     for all. policies: "small_vla" (the checkpoints) and / or "planner" (the scripted chunk
@@ -225,11 +236,11 @@ def sweep(
                         policy, offsets = vlas[METHODS[method].variant]
                     for delay in delays:
                         for q in quantizations:
-                            if not runnable(method, delay, q, policy.horizon, pname):
+                            if not runnable(method, delay, q, policy.horizon, pname, min_k):
                                 continue
                             row = evaluate(
                                 task, policy, method, delay, q, seed=seed,
-                                trained_offsets=offsets, policy_name=pname,
+                                trained_offsets=offsets, policy_name=pname, min_k=min_k,
                             )  # fmt: skip
                             rows.append(row)
                             if log:
@@ -406,10 +417,13 @@ def plot(rows: list[dict[str, Any]], path: Path, delay: int, title: str = "") ->
 
 
 def train(out: Path, episodes_per_task: int, steps: int | None = None) -> dict[str, Any]:
-    """Record the demonstrations (LeRobotDataset v3.0 at out/dataset) and fine-tune both
-    small-VLA variants on them with the trainer (`vlash train`'s code path and configs)."""
+    """Record the demonstrations (LeRobotDataset v3.0 at out/dataset), pre-train the keypoint
+    image encoder on simulator labels (out/encoder.safetensors,
+    `vlash.sim.manip.encoder_pretrain`), and fine-tune both small-VLA variants from it with
+    the trainer (`vlash train`'s code path and configs). Existing outputs are reused."""
     import draccus
 
+    from vlash.sim.manip import encoder_pretrain as _encoder_pretrain
     from vlash.sim.manip.dataset import record
     from vlash.sim.manip.expert import ExpertConfig
     from vlash.training import trainer
@@ -428,10 +442,16 @@ def train(out: Path, episodes_per_task: int, steps: int | None = None) -> dict[s
             "frames": stats.frames,
             "wall_s": round(stats.wall_s, 1),
         }
+    encoder = out / "encoder.safetensors"
+    if not encoder.exists():
+        t0 = time.perf_counter()
+        _encoder_pretrain.main(["--out", str(encoder)])
+        info["encoder_pretrain_s"] = round(time.perf_counter() - t0, 1)
     for variant in VARIANTS:
         args = [
             f"--dataset.root={root}",
             f"--output_dir={checkpoint_dir(out / 'checkpoints', variant)}",
+            f"--policy.init_encoder={encoder}",
         ]
         if steps is not None:
             args += [
@@ -474,6 +494,7 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--seed", type=int, default=1000)
     p.add_argument("--plot-delay", type=int, default=2)
     p.add_argument("--episode-steps", type=int, default=None, help="ticks per episode (200)")
+    p.add_argument("--min-k", type=int, default=1, help="K = max(delay, min_k) per chunk")
     a = p.parse_args(argv)
 
     import os
@@ -509,7 +530,7 @@ def main(argv: list[str] | None = None) -> int:
             raise SystemExit(f"unknown policy {x!r}; valid: {list(POLICIES)}")
     rows = sweep(
         ckpt, tasks, methods, delays, qs, n, seed=a.seed, episode_steps=a.episode_steps,
-        policies=policies,
+        policies=policies, min_k=a.min_k,
     )  # fmt: skip
     means = task_mean_rows(rows)
     goals = []
@@ -534,7 +555,7 @@ def main(argv: list[str] | None = None) -> int:
             "q": qs,
             "n": n,
             "horizon": 16,
-            "K": "max(delay, 1)",
+            "K": f"max(delay, {a.min_k})",
             "fps": 20,
             "seed": a.seed,
         },  # fmt: skip

@@ -14,6 +14,7 @@ from __future__ import annotations
 import time
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
+from pathlib import Path
 from typing import Any, Literal
 
 import numpy as np
@@ -356,6 +357,30 @@ class SmallVLA(nn.Module):
             return self.action_out(self.ln_out(s))[:, 1:]
 
         return velocity_fn
+
+
+ENCODER_PREFIXES = ("stem.", "keypoints.")
+"""State-dict keys of the image encoder a pre-training can supply (`load_encoder`)."""
+
+
+def load_encoder(model: nn.Module, path: str | Path) -> None:
+    """Copy pre-trained image-encoder weights (a safetensors file with exactly the model's
+    `ENCODER_PREFIXES` tensors, e.g. from `vlash.sim.manip.encoder_pretrain`) into `model`."""
+    from safetensors.torch import load_file
+
+    weights = load_file(str(path))
+    own = {k: v for k, v in model.state_dict().items() if k.startswith(ENCODER_PREFIXES)}
+    if set(weights) != set(own):
+        raise ValueError(
+            f"encoder file {path} has keys {sorted(weights)}; the model's encoder has "
+            f"{sorted(own)} (a different image_encoder, stem_channels or keypoints?)"
+        )
+    for k, v in weights.items():
+        if v.shape != own[k].shape:
+            raise ValueError(
+                f"encoder file {path}: {k} is {tuple(v.shape)}, the model's {tuple(own[k].shape)}"
+            )
+    model.load_state_dict(weights, strict=False)
 
 
 # ---- raw data <-> model tensors -------------------------------------------------------------

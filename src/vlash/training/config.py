@@ -99,6 +99,9 @@ class PolicyConfig:
     joint positions as state and few demos, a policy can predict most of a chunk from where
     the arm already is and never learn to read the camera (the copycat problem of behaviour
     cloning); noise on the state makes the image the reliable cue."""
+    init_encoder: str | None = None
+    """small_vla only: a safetensors file of pre-trained image-encoder weights (stem +
+    keypoints) loaded before training, e.g. `python -m vlash.sim.manip.encoder_pretrain`."""
     image_shift: int = 0
     """small_vla training only: random shift of each image by up to this many pixels
     (replicate padding, then a random crop back to size; DrQ's / Diffusion Policy's crop

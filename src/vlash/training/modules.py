@@ -122,6 +122,8 @@ def _small_vla_trainable(cfg: TrainConfig, dataset: _offsets.OffsetDataset) -> S
                 **{k: v for k, v in sizes.items() if v is not None},
             )
         )
+    if p.init_encoder:
+        _small_vla.load_encoder(model, p.init_encoder)
     if model.config.max_prefix != cfg.rtc_train.max_delay:  # training-time RTC
         model.config = dataclasses.replace(model.config, max_prefix=cfg.rtc_train.max_delay)
     vla_config = model.config

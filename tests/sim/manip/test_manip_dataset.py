@@ -138,3 +138,41 @@ def test_vlash_train_tiny_smolvla_on_the_demos(dataset_root, tmp_path):
     res, out = _train(root, tmp_path, policy, max_offset=1, shared=True)
     assert len(res.losses) == 3 and np.isfinite(res.losses).all()
     _drive(out, mode="vlash", delay=1, q=1.0)
+
+
+@pytest.mark.parametrize("variant", ["plain", "offsets"])
+def test_shipped_manip_configs_train_end_to_end(dataset_root, tmp_path, variant):
+    """configs/train/small_vla_manip_{plain,offsets}.yaml through `vlash train` (the
+    keypoint encoder initialized from a pre-trained file, augmentations on), a few steps on
+    the tiny demos, the checkpoint then driving the sim."""
+    from pathlib import Path
+
+    from safetensors.torch import save_file
+
+    from vlash.cli import main
+    from vlash.policies.small_vla import SmallVLAConfig
+    from vlash.sim.manip import encoder_pretrain
+    from vlash.training import cli
+
+    config = (
+        Path(__file__).resolve().parents[3] / "configs/train" / f"small_vla_manip_{variant}.yaml"
+    )
+    parsed = cli.parse([str(config)])
+    assert parsed.policy.image_encoder == "keypoints" and parsed.policy.init_encoder
+    sizes = SmallVLAConfig(
+        image_size=parsed.policy.image_size, encoder="keypoints", keypoints=parsed.policy.keypoints,
+        state_dim=6, action_dim=6,
+    )  # fmt: skip
+    frames = encoder_pretrain.collect_frames(("pick_place",), 1, 1, 20, sizes.image_size, seed=0)
+    weights, _ = encoder_pretrain.pretrain(sizes, frames, steps=1)
+    save_file(weights, str(tmp_path / "encoder.safetensors"))
+    root, _ = dataset_root
+    out = tmp_path / "out"
+    rc = main(
+        ["train", str(config), f"--dataset.root={root}", f"--output_dir={out}", "--steps=2",
+         "--batch_size=2", "--save_every=2", f"--policy.init_encoder={tmp_path / 'encoder.safetensors'}",
+         "--progress=false"]
+    )  # fmt: skip
+    assert rc in (0, None)
+    meta = _drive(out, mode="vlash" if variant == "offsets" else "sync", delay=1, q=2.0)
+    assert meta.trained_offsets == ((0, 1, 2, 3) if variant == "offsets" else (0,))
