@@ -73,7 +73,7 @@ class ManipExpert:
         rows = np.arange(n)
         self.yaw = self.task.cube_poses()[rows, self.task.pick, 3]
         self.roll = self.task.state()[:, 4].copy()
-        self.drift = np.zeros((n, GRIPPER))
+        self.drift: np.ndarray = np.zeros((n, GRIPPER))
 
     def _waypoint(self, b: int) -> np.ndarray:
         t, c = self.task, self.config
