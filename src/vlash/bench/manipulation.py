@@ -5,7 +5,8 @@ the simulated clock (batched: one MjData per env, inference takes exactly Δ tic
 
 Grid: methods x Δ in `DELAYS` x q in `QUANTIZATIONS` (the engine's `quantization`: the
 chunk of H = 16 actions is executed as ceil(H/q) macro-actions), execution horizon
-K = max(Δ, 1) macro-actions per chunk. Methods (`METHODS`: engine mode, checkpoint variant):
+K = max(Δ, 1) macro-actions per chunk (`--min-k N`: max(Δ, N)). Methods (`METHODS`:
+engine mode, checkpoint variant):
 
     sync              engine sync: the robot waits Δ ticks for every chunk, plain checkpoint
     naive             engine naive (chunk from the observation at request time, its first Δ

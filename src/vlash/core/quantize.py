@@ -130,19 +130,18 @@ def dequantize(macro: np.ndarray, q: float, space: ActionSpace, horizon: int) ->
         return macro[..., :m, :].copy()
     ends = np.minimum(np.arange(1, n + 1) * q, horizon)  # τ_1..τ_n, as `macro_times`
     times = np.arange(1, m + 1, dtype=np.float64)
-    out = np.empty(macro.shape[:-2] + (m, macro.shape[-1]), dtype=np.float64)
-    lead = macro.shape[:-2]
-    flat = macro.reshape(-1, n, macro.shape[-1])
-    res = out.reshape(-1, m, macro.shape[-1])
+    # linear interpolation is linear in the values: one weight matrix serves every env
+    absolute = _interp_weights(times, ends) @ macro  # X(τ) at τ = 1..m
+    cum = np.cumsum(macro, axis=-2)
+    zeros = np.zeros(macro.shape[:-2] + (1, macro.shape[-1]))
+    p = _interp_weights(np.r_[0.0, times], np.r_[0.0, ends]) @ np.concatenate([zeros, cum], -2)
+    delta = np.diff(p, axis=-2)  # increments of P(τ)
     cover = np.minimum(np.ceil(times / q - 1e-9).astype(int) - 1, n - 1)  # macro holding τ
-    for i, kind in enumerate(space.kinds):
-        for r in range(flat.shape[0]):
-            col = flat[r, :, i]
-            if kind == "delta":
-                cum = np.interp(np.r_[0.0, times], np.r_[0.0, ends], np.r_[0.0, np.cumsum(col)])
-                res[r, :, i] = np.diff(cum)
-            elif kind == "absolute":
-                res[r, :, i] = np.interp(times, ends, col)
-            else:
-                res[r, :, i] = col[cover]
-    return res.reshape(lead + (m, macro.shape[-1]))
+    held = macro[..., cover, :]
+    kinds = np.asarray(space.kinds)
+    return np.where(kinds == "delta", delta, np.where(kinds == "absolute", absolute, held))
+
+
+def _interp_weights(x: np.ndarray, xp: np.ndarray) -> np.ndarray:
+    """[len(x), len(xp)]: W @ fp = np.interp(x, xp, fp) for every fp (clamped at the ends)."""
+    return np.stack([np.interp(x, xp, e) for e in np.eye(len(xp))], axis=1)
