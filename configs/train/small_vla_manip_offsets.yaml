@@ -6,7 +6,9 @@
 # labels (object positions; `python -m vlash.sim.manip.encoder_pretrain --out
 # outputs/manip/encoder.safetensors`, also run by --train; see its docstring for why).
 # Absolute joint targets + a discrete gripper; state_from=action: for d >= 1 the state is the
-# last pending command, which is what the engine's roll-forward gives an absolute action.
+# last pending command, which is what the engine's roll-forward gives an absolute action. The
+# gripper's state is its measured closure, driven by no action (state_source -1): the
+# roll-forward keeps it, and the offset samples keep it at the observation.
 # 16 observations per step (offsets: each with its max_offset + 1 = 4 branches).
 output_dir: outputs/manip/checkpoints/small_vla-offsets
 steps: 5000
@@ -23,6 +25,7 @@ dataset:
   shared_observation: true
   state_from: action
   action_kinds: [absolute, absolute, absolute, absolute, absolute, discrete]
+  state_source: [0, 1, 2, 3, 4, -1]
 policy:
   type: small_vla
   horizon: 16

@@ -64,6 +64,34 @@ def test_state_from_action_mode():
     assert s[features.STATE][:, 0].tolist() == [2.0, 2.5, 3.5]
 
 
+def test_state_from_action_keeps_undriven_dims_at_the_observation():
+    # dim 1 driven by no action (a gripper's measured closure): s_t, as the engine keeps it
+    for shared in (True, False):
+        ds = _ds(
+            max_offset=2, horizon=2, shared_observation=shared, state_from="action",
+            state_source=(0, None),
+        )  # fmt: skip
+        idx = np.arange(len(ds))
+        batch = ds.batch(idx)
+        state, delta = batch[features.STATE], batch[offsets.OFFSET]
+        src = offsets.TrajectorySource(_trajs())
+        t_state = src.state[torch.as_tensor(idx)]
+        if shared:
+            assert state[2, :, 0].tolist() == [2.0, 2.5, 3.5]  # driven: as before
+            assert state[2, :, 1].tolist() == [-2.0, -2.0, -2.0]  # undriven: s_t in every branch
+            assert torch.equal(state[..., 1], t_state[:, None, 1].expand_as(state[..., 1]))
+        else:
+            d0 = delta == 0
+            # d = 0 reads the state column; d >= 1 keeps the undriven dim at s_t
+            assert torch.equal(state[..., 1], t_state[:, 1])
+            assert torch.equal(state[d0], t_state[d0])
+            late = ~d0 & batch[offsets.BRANCH_VALID]  # a_t+d-1 inside the episode
+            assert late.any()
+            assert (state[late, 0] == t_state[late, 0] + delta[late] - 0.5).all()
+        # the per-item path agrees with the batched one
+        assert torch.equal(ds[5][features.STATE], state[5])
+
+
 def test_single_offset_mode_is_deterministic_and_covers_range():
     ds = _ds(max_offset=3, horizon=2)
     draws = [ds[i][offsets.OFFSET].item() for i in range(len(ds))]
@@ -121,6 +149,10 @@ def test_bad_inputs_raise_clear_errors():
         offsets.OffsetDataset(
             offsets.TrajectorySource(bad), offsets.OffsetConfig(1, 2, state_from="action")
         )
+    with pytest.raises(ValueError, match="state_source has 1 entries"):
+        _ds(max_offset=1, horizon=2, state_from="action", state_source=(0,))
+    with pytest.raises(ValueError, match="outside the action dims"):
+        _ds(max_offset=1, horizon=2, state_from="action", state_source=(0, 2))
     with pytest.raises(ValueError, match="state_from"):
         offsets.OffsetConfig(state_from="future")
     with pytest.raises(ValueError):

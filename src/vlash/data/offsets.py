@@ -53,6 +53,10 @@ class OffsetConfig:
     """max_offset: Delta_max (inclusive). horizon: H. shared_observation: return all branches.
     state_from: "state" reads s_t+d from the state column; "action" uses a_t+d-1 for d >= 1
     (absolute actions whose recorded state lags the command) and the state column for d = 0.
+    state_source: per state dim, the action dim that drives it (`ActionSpace.state_source`;
+    empty: state i <- action i). Under state_from="action" a dim driven by none (a gripper's
+    measured closure) keeps its value at the observation, s_t, as the engine's roll-forward
+    keeps the measured value.
     max_prefix / prefix_distribution / prefix_decay: training-time RTC's prefix length
     p ~ `rtc_train.sample_delays` over {0..max_prefix} (0: off, no ``prefix_len``).
     state_offset_from_prefix: the offset is the prefix length (d = p) and the chunk starts
@@ -62,6 +66,7 @@ class OffsetConfig:
     horizon: int = 50
     shared_observation: bool = False
     state_from: Literal["state", "action"] = "state"
+    state_source: tuple[int | None, ...] = ()
     max_prefix: int = 0
     prefix_distribution: _rtc_train.DelayDistribution = "uniform"
     prefix_decay: float = 1.0
@@ -351,11 +356,26 @@ class OffsetDataset(torch.utils.data.Dataset):
                 f"max_offset={config.max_offset} must be smaller than the shortest episode "
                 f"({shortest} frames)"
             )
-        if config.state_from == "action" and source.state.shape[1] != source.action.shape[1]:
+        state_dim, action_dim = source.state.shape[1], source.action.shape[1]
+        if config.state_source:
+            if len(config.state_source) != state_dim:
+                raise ValueError(
+                    f"state_source has {len(config.state_source)} entries, the state has "
+                    f"{state_dim} dims"
+                )
+            bad = [s for s in config.state_source if s is not None and not 0 <= s < action_dim]
+            if bad:
+                raise ValueError(f"state_source {bad} outside the action dims [0, {action_dim})")
+        elif config.state_from == "action" and state_dim != action_dim:
             raise ValueError(
-                f"state_from='action' needs state and action in the same space, but state dim "
-                f"{source.state.shape[1]} != action dim {source.action.shape[1]}"
+                f"state_from='action' needs state and action in the same space (or a "
+                f"state_source), but state dim {state_dim} != action dim {action_dim}"
             )
+        source_map = config.state_source or tuple(range(state_dim))
+        driven = [j for j, s in enumerate(source_map) if s is not None]
+        self._driven = torch.as_tensor(driven, dtype=torch.long)
+        self._driven_by = torch.as_tensor([source_map[j] for j in driven], dtype=torch.long)
+        self._all_driven = len(driven) == state_dim and list(source_map) == list(range(state_dim))
         self._episode_end = np.repeat(ends, ends - starts)
         self._offsets: tuple[int, np.ndarray] | None = None
         self._prefixes: tuple[int, np.ndarray] | None = None
@@ -425,8 +445,16 @@ class OffsetDataset(torch.utils.data.Dataset):
         row = torch.as_tensor(idx.state_row)
         state = self.source.state[row]
         if idx.state_from_action.any():
-            use = torch.as_tensor(idx.state_from_action)
-            state = torch.where(use[..., None], self.source.action[row], state)
+            use = torch.as_tensor(idx.state_from_action)[..., None]
+            if self._all_driven:
+                state = torch.where(use, self.source.action[row], state)
+            else:
+                # undriven dims: the value at the observation (t), driven ones: the command
+                t_col = np.asarray(t).reshape(-1, *([1] * (np.ndim(delta) - 1)))
+                t_rows = torch.as_tensor(np.broadcast_to(t_col, np.shape(delta)).copy())
+                rolled = self.source.state[t_rows].clone()
+                rolled[..., self._driven] = self.source.action[row][..., self._driven_by]
+                state = torch.where(use, rolled, state)
         out = {
             _features.STATE: state,
             _features.ACTION: self.source.action[torch.as_tensor(idx.action_rows)],

@@ -72,11 +72,13 @@ def build_dataset(cfg: TrainConfig) -> _offsets.OffsetDataset:
             f"unknown dataset kind {d.kind!r}; valid: ['lerobot', 'sim_expert', 'synthetic']"
         )
     r = cfg.rtc_train
+    space = action_space_for(cfg, source.state.shape[1], source.action.shape[1])
     ocfg = _offsets.OffsetConfig(
         max_offset=d.max_offset,
         horizon=cfg.policy.horizon,
         shared_observation=d.shared_observation,
         state_from=d.state_from,
+        state_source=space.state_source,
         max_prefix=r.max_delay,
         prefix_distribution=r.distribution,
         prefix_decay=r.decay,
@@ -88,6 +90,12 @@ def build_dataset(cfg: TrainConfig) -> _offsets.OffsetDataset:
 def action_space(cfg: TrainConfig, dataset: _offsets.OffsetDataset) -> ActionSpace:
     """What the actions mean (saved in the checkpoint): a sim task's own action space, else
     dataset.action_kind on every dimension with the identity state <- action map."""
+    return action_space_for(cfg, dataset.source.state.shape[1], dataset.source.action.shape[1])
+
+
+def action_space_for(cfg: TrainConfig, state_dim: int, action_dim: int) -> ActionSpace:
+    """`action_space` from the dataset's state and action dims; the offset dataset reads its
+    state <- action map (state_from="action") from it."""
     if cfg.dataset.kind == "sim_expert":
         from vlash.sim import tasks as _tasks
 
@@ -96,7 +104,6 @@ def action_space(cfg: TrainConfig, dataset: _offsets.OffsetDataset) -> ActionSpa
             sim.task, 1, action_kind=cfg.dataset.action_kind, suite=sim.suite
         ).action_space
     d = cfg.dataset
-    state_dim, action_dim = dataset.source.state.shape[1], dataset.source.action.shape[1]
     if not d.action_kinds:
         space = ActionSpace.uniform(d.action_kind, action_dim, state_dim=state_dim)
     else:

@@ -56,7 +56,7 @@ def _train(root, tmp_path, policy, max_offset, shared):
         dataset=DatasetConfig(
             kind="lerobot", repo_id="vlash/manip_sim", root=str(root), max_offset=max_offset,
             shared_observation=shared, state_from="action",
-            action_kinds=("absolute",) * 5 + ("discrete",),
+            action_kinds=("absolute",) * 5 + ("discrete",), state_source=(0, 1, 2, 3, 4, -1),
         ),
         policy=policy,
         optimizer=OptimizerConfig(lr=1e-3, warmup_steps=1, decay_steps=3),
@@ -100,6 +100,37 @@ def test_vlash_train_small_vla_offsets_on_the_demos(dataset_root, tmp_path):
     assert len(res.losses) == 3 and np.isfinite(res.losses).all()
     meta = _drive(out)
     assert meta.trained_offsets == (0, 1, 2) and meta.dataset.kind == "lerobot"
+    # the gripper's closure is driven by no action, in the checkpoint and in the samples
+    assert meta.action_space.state_source == (0, 1, 2, 3, 4, None)
+
+
+def test_offset_samples_keep_the_measured_gripper_closure(dataset_root):
+    """state_from=action with the manip config's state_source: arm dims take the pending
+    command, the gripper dim keeps its closure at the observation (the engine's roll-forward)."""
+    import torch
+
+    from vlash.data.offsets import OFFSET
+    from vlash.training import trainer
+    from vlash.training.config import DatasetConfig, TrainConfig
+
+    root, _ = dataset_root
+    cfg = TrainConfig(dataset=DatasetConfig(
+        kind="lerobot", repo_id="vlash/manip_sim", root=str(root), max_offset=3,
+        shared_observation=True, state_from="action",
+        action_kinds=("absolute",) * 5 + ("discrete",), state_source=(0, 1, 2, 3, 4, -1),
+    ))  # fmt: skip
+    ds = trainer.build_dataset(cfg)
+    src = ds.source
+    t = np.arange(0, 40)
+    b = ds.batch(t)
+    state = b["observation.state"]
+    assert b[OFFSET][0].tolist() == [0, 1, 2, 3]
+    for d in range(1, 4):
+        np.testing.assert_array_equal(state[:, d, 5], src.state[torch.as_tensor(t), 5])
+        np.testing.assert_array_equal(state[:, d, :5], src.action[torch.as_tensor(t + d - 1), :5])
+    # the command is 0/1, the closure it would have replaced is not
+    assert set(np.unique(src.action[:, 5].numpy())) == {0.0, 1.0}
+    assert not set(np.unique(state[:, 1:, 5].numpy())) <= {0.0, 1.0}
 
 
 def test_vlash_train_tiny_smolvla_on_the_demos(dataset_root, tmp_path):

@@ -55,6 +55,17 @@ def test_action_space_and_quantization_keep_the_gripper_discrete():
     space = task.action_space
     assert space.kinds == ("absolute",) * 5 + ("discrete",)
     assert space.state_dim == 6
+    # the closure is measured, not commanded: no action drives it, the roll-forward keeps it
+    assert space.state_source == (0, 1, 2, 3, 4, None)
+    from vlash.core.rollforward import ActionRollForward
+
+    state = np.array([[0.1, 0.2, 0.3, 0.4, 0.5, 0.48]] * 2)  # fingers closed on a cube
+    pending = np.zeros((2, 3, 6))
+    pending[..., :5] = 0.7
+    pending[..., GRIPPER] = 1.0  # the "closed" command
+    rolled = ActionRollForward(space)(state, pending)
+    np.testing.assert_allclose(rolled[:, :5], 0.7)
+    np.testing.assert_allclose(rolled[:, GRIPPER], 0.48)
     chunk = np.zeros((2, 16, 6))
     chunk[:, :, :5] = np.linspace(0, 1, 16)[None, :, None]
     chunk[:, 7:, GRIPPER] = 1.0  # closes at action 7

@@ -32,6 +32,7 @@ from vlash.sim.manip import ik as _ik
 from vlash.sim.manip import scene as _scene
 from vlash.sim.manip.expert import ExpertConfig
 from vlash.sim.manip.tasks import GRIPPER, TASKS
+from vlash.sim.manip.tasks import action_space as manip_action_space
 
 _PUT = re.compile(r"put the (\w+) cube on the (\w+) pad")
 _STACK = re.compile(r"stack the (\w+) cube on the (\w+) cube")
@@ -50,8 +51,9 @@ class ManipPlanner:
         config: ExpertConfig | None = None,
         action_space: ActionSpace | None = None,
     ):
-        """action_space: what the engine's roll-forward uses (default: absolute targets
-        reached in one tick, a discrete gripper); e.g. with the servos' fitted lag
+        """action_space: what the engine's roll-forward uses (default: the task's, absolute
+        targets reached in one tick, the measured gripper closure kept); e.g. with the
+        servos' fitted lag
         (`ActionSpace.gain`, `vlash.core.calibrate`)."""
         if task_name not in TASKS:
             raise ValueError(f"unknown manipulation task {task_name!r}; valid: {sorted(TASKS)}")
@@ -61,7 +63,7 @@ class ManipPlanner:
         self._horizon = horizon
         self.dt = 1.0 / fps
         self.config = config if config is not None else ExpertConfig()
-        self._space = action_space or ActionSpace.uniform("absolute", 6, discrete=(GRIPPER,))
+        self._space = action_space or manip_action_space("absolute")
 
     @property
     def horizon(self) -> int:

@@ -11,7 +11,9 @@ added to the measured joint positions) and the gripper, a discrete dimension (< 
 it). The servos are position controllers with a speed limit: each tick the commanded target
 moves at most `max_joint_velocity * dt` toward the action (a jump in the targets is executed
 as a fast move, not teleported). State [B, 6]: the five joint positions and the gripper's
-closure (0 open .. 1 fully closed).
+closure (0 open .. 1 fully closed). The closure is measured, not commanded (about 0.5 on a
+cube, 1 on nothing), so the action space maps no action to it (`state_source` None): the
+roll-forward keeps the measured closure instead of handing the policy the 0/1 command.
 
 Observation keys (LeRobot's): ``observation.state``, ``observation.environment_state``
 (per cube x, y, z, yaw, then per pad x, y: what the scripted expert reads), ``task`` (the
@@ -41,6 +43,14 @@ WORKSPACE = ((0.14, 0.24), (-0.07, 0.07))
 """(x range, y range) the cubes are drawn in (m)."""
 RELEASED = 0.6
 """The gripper counts as open (the cube released) at closure below this."""
+
+
+def action_space(action_kind: ActionKind = "absolute") -> ActionSpace:
+    """Five arm joints (`action_kind`) plus the discrete gripper command. State dims 0-4 are
+    driven by action dims 0-4; the gripper's state (its measured closure) by none."""
+    base = ActionSpace.uniform(action_kind, 6, discrete=(GRIPPER,))
+    source = tuple(None if j == GRIPPER else src for j, src in enumerate(base.state_source))
+    return ActionSpace(kinds=base.kinds, state_dim=6, state_source=source)
 
 
 @dataclass(frozen=True)
@@ -103,7 +113,7 @@ class ManipTask(abc.ABC):
             int(self.model.body(f"pad_{i}").mocapid[0]) for i in range(len(self.pads))
         ]
         self._renderer: Any = None
-        self._action_space = ActionSpace.uniform(action_kind, 6, discrete=(GRIPPER,))
+        self._action_space = action_space(action_kind)
         self.reset(seed)
 
     # ---- Robot protocol -------------------------------------------------------------
