@@ -19,12 +19,16 @@ ROW_KEYS = {"task", "method", "delay", "q", "success_rate", "ci95", "n", "comple
 
 def test_grid_rules():
     assert bench.runnable("rtc", 1, 2.0) and bench.runnable("rtc", 1, 1.0)
-    assert not bench.runnable("rtc", 3, 3.0, horizon=8)  # K + Δ > ceil(H / q)
-    assert not bench.runnable("naive", 3, 3.0, horizon=8)  # K + Δ > ceil(H / q)
-    assert bench.runnable("naive", 3, 3.0, horizon=16)
+    # the default K = 5 (the paper's LIBERO setting): K + Δ <= ceil(H / q)
+    assert bench.execution_horizon(0) == 5 and bench.execution_horizon(3) == 5
+    assert bench.runnable("naive", 1, 3.0) and not bench.runnable("naive", 2, 3.0)
+    assert bench.runnable("rtc", 3, 2.0) and not bench.runnable("rtc", 3, 2.0, horizon=12)
+    assert bench.runnable("sync", 3, 3.0)  # sync / vlash do not need the chunk to outlast Δ
     assert not bench.runnable("vlash_no_offsets", 1, 1.0, policy="planner")
-    assert bench.execution_horizon(0) == 1 and bench.execution_horizon(3) == 3
-    assert bench.execution_horizon(1, min_k=4) == 4
+    # the Kinetix setting, K = max(Δ, 1)
+    assert bench.execution_horizon(0, min_k=1) == 1 and bench.execution_horizon(3, min_k=1) == 3
+    assert not bench.runnable("rtc", 3, 3.0, horizon=8, min_k=1)  # 3 + 3 > ceil(8 / 3)
+    assert bench.runnable("naive", 3, 3.0, horizon=16, min_k=1)
     assert not bench.runnable("naive", 3, 3.0, min_k=4)  # K = 4: 4 + 3 > 6 macro-actions
 
 

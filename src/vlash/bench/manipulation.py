@@ -5,8 +5,9 @@ the simulated clock (batched: one MjData per env, inference takes exactly Δ tic
 
 Grid: methods x Δ in `DELAYS` x q in `QUANTIZATIONS` (the engine's `quantization`: the
 chunk of H = 16 actions is executed as ceil(H/q) macro-actions), execution horizon
-K = max(Δ, 1) macro-actions per chunk (`--min-k N`: max(Δ, N)). Methods (`METHODS`:
-engine mode, checkpoint variant):
+K = max(Δ, `EXECUTION_HORIZON`) = 5 macro-actions per chunk for every method, the paper's
+LIBERO setting (`--min-k N`: max(Δ, N); `--min-k 1` is its Kinetix setting, K = max(Δ, 1)).
+Methods (`METHODS`: engine mode, checkpoint variant):
 
     sync              engine sync: the robot waits Δ ticks for every chunk, plain checkpoint
     naive             engine naive (chunk from the observation at request time, its first Δ
@@ -87,6 +88,12 @@ roll-forward error over Δ = 1 tick: 0.31-0.42 of the motion with the last targe
 state, 0.03-0.06 with these gains; the gripper is discrete, 1)."""
 
 
+EXECUTION_HORIZON = 5
+"""K for every method at Δ <= 5: the paper's LIBERO setup (K = 5, after π0.5). A learned
+chunk policy re-planning every tick (K = 1) flips between the modes of its samples; naive
+and RTC need K + Δ <= ceil(H / q), so at q = 3 (6 macro-actions) they run at Δ <= 1 only."""
+
+
 DEMO_EPISODES = 160
 """Expert demonstrations per task behind the shipped checkpoints."""
 DEMO_DRIFT = 0.15
@@ -94,7 +101,7 @@ DEMO_DRIFT = 0.15
 moves, so the policy learns to find the cube in the image (see `ExpertConfig.drift`)."""
 
 
-def execution_horizon(delay: int, min_k: int = 1) -> int:
+def execution_horizon(delay: int, min_k: int = EXECUTION_HORIZON) -> int:
     """K macro-actions executed per chunk: max(Δ, min_k) (with min_k = 1 the inference lands
     as the K run out; a larger min_k commits to more of each chunk, `--min-k`)."""
     return max(delay, min_k)
@@ -111,7 +118,7 @@ def runnable(
     q: float,
     horizon: int = 16,
     policy: str = "small_vla",
-    min_k: int = 1,
+    min_k: int = EXECUTION_HORIZON,
 ) -> bool:
     """Whether the engine runs this point: naive / RTC need K + Δ <= ceil(H / q); the
     planner only in `PLANNER_METHODS`."""
@@ -133,7 +140,7 @@ def evaluate(
     seed: int,
     trained_offsets: tuple[int, ...] | None,
     policy_name: str = "small_vla",
-    min_k: int = 1,
+    min_k: int = EXECUTION_HORIZON,
 ) -> dict[str, Any]:
     """One grid point on `task` (a `ManipTask` batch): reset with `seed`, run every env to
     the end under the engine, read success and completion ticks."""
@@ -210,7 +217,7 @@ def sweep(
     log: bool = True,
     episode_steps: int | None = None,
     policies: tuple[str, ...] = POLICIES,
-    min_k: int = 1,
+    min_k: int = EXECUTION_HORIZON,
 ) -> list[dict[str, Any]]:
     """Every runnable (policy, task, method, Δ, q) point; the same seed (initial layouts)
     for all. policies: "small_vla" (the checkpoints) and / or "planner" (the scripted chunk
@@ -495,7 +502,8 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--seed", type=int, default=1000)
     p.add_argument("--plot-delay", type=int, default=2)
     p.add_argument("--episode-steps", type=int, default=None, help="ticks per episode (200)")
-    p.add_argument("--min-k", type=int, default=1, help="K = max(delay, min_k) per chunk")
+    p.add_argument("--min-k", type=int, default=EXECUTION_HORIZON,
+                   help="K = max(delay, min_k) macro-actions per chunk (1: K = max(Δ, 1))")  # fmt: skip
     a = p.parse_args(argv)
 
     import os

@@ -73,7 +73,7 @@ def collect_frames(
 def pretrain(
     config: SmallVLAConfig,
     frames: dict[str, tuple[Tensor, Tensor]],
-    steps: int = 600,
+    steps: int = 2000,
     batch_size: int = 64,
     lr: float = 1e-3,
     seed: int = 0,
@@ -132,7 +132,7 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--rollouts", type=int, default=2, help="expert rollouts per task")
     p.add_argument("--envs", type=int, default=32)
     p.add_argument("--every", type=int, default=3, help="keep every n-th tick")
-    p.add_argument("--steps", type=int, default=600)
+    p.add_argument("--steps", type=int, default=2000)
     p.add_argument("--image-size", type=int, default=48)
     p.add_argument("--keypoints", type=int, default=16)
     p.add_argument("--seed", type=int, default=0)
