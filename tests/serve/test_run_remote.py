@@ -74,7 +74,11 @@ def test_server_lost_mid_run_the_robot_holds_then_the_run_reconnects(ckpt, tmp_p
     state: dict = {}
 
     def outage() -> None:
-        time.sleep(0.8)
+        # the outage comes once the run is served (a loaded machine starts the CLI late)
+        deadline = time.monotonic() + 60
+        while srv.stats.replies < 2 and time.monotonic() < deadline:
+            time.sleep(0.02)
+        time.sleep(0.2)
         state["old"] = srv.stats
         srv.stop()
         time.sleep(0.5)
