@@ -33,9 +33,25 @@ def test_grid_rules():
 
 
 def test_shipped_checkpoints_load():
-    policies = bench.load_policies(bench.SHIPPED_CHECKPOINTS)
-    assert policies["offsets"][1] == (0, 1, 2, 3) and policies["plain"][1] == (0,)
-    assert policies["offsets"][0].horizon == 16
+    assert len(bench.SHIPPED_CHECKPOINT_SETS) == 2  # training seeds 0 and 1
+    for root in bench.SHIPPED_CHECKPOINT_SETS:
+        policies = bench.load_policies(root)
+        assert policies["offsets"][1] == (0, 1, 2, 3) and policies["plain"][1] == (0,)
+        assert policies["offsets"][0].horizon == 16
+
+
+def test_pool_counts_every_episode():
+    def row(rate, n, ticks):
+        return {"success_rate": rate, "n": n, "completion_ticks": ticks,
+                "completion_s": ticks / 20, "wall_s": 1.0, "ci95": 0.0}  # fmt: skip
+
+    # 1 of 4 and 3 of 4 -> 4 of 8; completion weighted by the successes: (40 + 3 * 60) / 4
+    pooled = bench.pool([row(0.25, 4, 40.0), row(0.75, 4, 60.0)], fps=20.0)
+    assert pooled["n"] == 8 and pooled["success_rate"] == 0.5
+    assert pooled["completion_ticks"] == 55.0 and pooled["completion_s"] == 55.0 / 20
+    assert pooled["per_set"] == [0.25, 0.75] and pooled["ci95"] > 0
+    none = bench.pool([row(0.0, 4, float("nan")), row(0.0, 4, float("nan"))], fps=20.0)
+    assert none["success_rate"] == 0.0 and none["completion_s"] != none["completion_s"]  # nan
 
 
 @pytest.mark.skipif(not rendering_available(), reason="no offscreen GL (EGL)")
@@ -55,9 +71,38 @@ def test_bench_manipulation_end_to_end(tmp_path, capsys):
     # every method at every point, RTC with quantization included
     assert ("rtc", 1, 1.0) in small and ("rtc", 1, 2.0) in small
     assert ("vlash", 1, 2.0) in small and ("sync", 1, 1.0) in small and len(small) == 12
+    # both shipped checkpoint sets (training seeds) ran every small-VLA point, pooled
+    assert payload["grid"]["checkpoint_sets"] == 2 and len(payload["checkpoints"]) == 2
+    for r in rows:
+        sets = 2 if r["policy"] == "small_vla" else 1
+        assert len(r["per_set"]) == sets and r["n"] == 2 * sets
     planner = {r["method"] for r in rows if r["policy"] == "planner"}
     assert planner == {"sync", "naive", "vlash", "vlash_lag"}
     assert {t["policy"] for t in payload["targets"]} == {"small_vla", "planner"}
     for png in payload["plots"]:
         assert os.path.getsize(png) > 10_000
     assert "target [planner]" in capsys.readouterr().out
+
+
+@pytest.mark.skipif(not rendering_available(), reason="no offscreen GL (EGL)")
+def test_bench_manipulation_train_end_to_end(tmp_path):
+    """--train at tiny size: demos recorded, encoder pre-trained, both variants trained per
+    training seed through the trainer, then the sweep runs on what it trained."""
+    from vlash.cli import main
+
+    out = tmp_path / "bench"
+    rc = main(
+        ["bench", "manipulation", "--train", "--episodes", "1", "--steps", "2",
+         "--encoder-steps", "2", "--encoder-envs", "2", "--train-seeds", "0,1",
+         "--tasks", "pick_place", "--policies", "small_vla", "--methods", "sync,vlash",
+         "--delays", "1", "--q", "1", "--n", "2", "--episode-steps", "6", "--out", str(out),
+         "--json", str(tmp_path / "m.json")]
+    )  # fmt: skip
+    assert rc == 0
+    payload = json.loads((tmp_path / "m.json").read_text())
+    assert payload["checkpoints"] == [str(out / "checkpoints" / f"seed{t}") for t in (0, 1)]
+    assert set(payload["training"]) >= {f"seed{t}/{v}" for t in (0, 1) for v in bench.VARIANTS}
+    assert all(payload["training"][f"seed{t}/plain"]["steps"] == 2 for t in (0, 1))
+    assert (out / "encoder.safetensors").exists()
+    assert {r["method"] for r in payload["results"]} == {"sync", "vlash"}
+    assert all(len(r["per_set"]) == 2 for r in payload["results"])

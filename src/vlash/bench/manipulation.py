@@ -26,14 +26,22 @@ keypoint image encoder), fine-tuned with `vlash train`
 (configs/train/small_vla_manip_{plain,offsets}.yaml) on `DEMO_EPISODES` scripted-expert
 demonstrations per task with DART-style drift (`DEMO_DRIFT`), recorded as a LeRobotDataset
 v3.0 with video, its encoder first pre-trained on simulator labels
-(`vlash.sim.manip.encoder_pretrain`). The two small checkpoints ship as package data
-(`SHIPPED_CHECKPOINTS`); `--train` records the demos, pre-trains and retrains them.
+(`vlash.sim.manip.encoder_pretrain`). Both variants ship as package data for two training
+seeds (`SHIPPED_CHECKPOINT_SETS`, seed0 and seed1); `--train` records the demos, pre-trains
+and retrains them (`--train-seeds`).
+
+Training seeds: one checkpoint pair is one draw. Two runs of the same config on the same
+demos, differing only in the training seed, scored 18.8 % and 59.4 % on pick_place at Δ=0
+(n = 32 each), far more than the ±17-point episode CI. So every point runs with every
+checkpoint set (`--checkpoints A,B`, the same initial layouts for each) and a row pools
+them: success over all n = envs x sets episodes, `per_set` the rate of each set. `ci95` is
+the binomial interval over the pooled episodes; the training-seed spread is `per_set`.
 
 Rows of `results`: {task, method, mode, variant, delay, q, K, n, success_rate, ci95,
 completion_ticks, completion_s} (completion: mean over the successful envs of the tick the
 task was completed at, and that in seconds at the task's 20 fps), plus `targets` (the issue's
 three comparisons, computed from the rows) and a PNG of success and completion time vs q.
-`--quick`: the shipped checkpoints, Δ in {0, 2}, q in {1, 2}, 8 envs per task, the small
+`--quick`: the shipped checkpoint sets, Δ in {0, 2}, q in {1, 2}, 8 envs per task, the small
 VLA on pick_place only (the planner on all three tasks).
 """
 
@@ -55,7 +63,11 @@ TASKS = ("pick_place", "stack", "sort")
 DELAYS = (0, 1, 2, 3)
 QUANTIZATIONS = (1.0, 1.5, 2.0, 3.0)
 VARIANTS = ("plain", "offsets")
-SHIPPED_CHECKPOINTS = Path(__file__).resolve().parent.parent / "assets" / "manip"
+SHIPPED_CHECKPOINT_SETS = tuple(
+    Path(__file__).resolve().parent.parent / "assets" / "manip" / f"seed{i}" for i in (0, 1)
+)
+"""small_vla-{plain,offsets} trained with seeds 0 and 1 (otherwise identical runs)."""
+TRAIN_SEEDS = (0, 1)
 """small_vla-plain and small_vla-offsets, trained by `--train` (see the module docstring)."""
 CONFIGS = Path(__file__).resolve().parents[3] / "configs" / "train"
 """The training configs (present in a source checkout)."""
@@ -206,8 +218,34 @@ def load_policies(root: Path, seed: int = 0) -> dict[str, tuple[Any, tuple[int, 
     return out
 
 
+def pool(rows: list[dict[str, Any]], fps: float) -> dict[str, Any]:
+    """One point's rows from several checkpoint sets (same layouts) as one row: success over
+    every episode, completion over every successful one, `per_set` each set's rate."""
+    from vlash.sim.sweep_report import ci95
+
+    n = sum(r["n"] for r in rows)
+    wins = [round(r["success_rate"] * r["n"]) for r in rows]
+    total = sum(wins)
+    ticks = (
+        sum(w * r["completion_ticks"] for w, r in zip(wins, rows, strict=True) if w > 0) / total
+        if total
+        else float("nan")
+    )
+    rate = total / n
+    return {
+        **rows[0],
+        "n": n,
+        "success_rate": rate,
+        "ci95": ci95(rate, n),
+        "completion_ticks": ticks,
+        "completion_s": ticks / fps,
+        "wall_s": round(sum(r["wall_s"] for r in rows), 2),
+        "per_set": [r["success_rate"] for r in rows],
+    }
+
+
 def sweep(
-    checkpoints: Path,
+    checkpoints: Path | tuple[Path, ...] | list[Path],
     tasks: tuple[str, ...] | dict[str, tuple[str, ...]],
     methods: tuple[str, ...],
     delays: tuple[int, ...],
@@ -223,12 +261,17 @@ def sweep(
     for all. policies: "small_vla" (the checkpoints) and / or "planner" (the scripted chunk
     planner, `vlash.sim.manip.planner`, the ceiling of a policy that plans correctly; it
     reads no image, so its envs do not render). tasks: one tuple for every policy, or a
-    tuple per policy."""
+    tuple per policy. checkpoints: one dir with small_vla-{plain,offsets}, or several (one
+    per training seed): each small-VLA point runs with every set and the rows are pooled
+    (`pool`)."""
     from vlash.sim.manip.planner import ManipPlanner
     from vlash.sim.manip.tasks import ManipConfig, make_manip_task
 
+    sets = [Path(checkpoints)] if isinstance(checkpoints, (str, Path)) else list(checkpoints)
+    if not sets:
+        raise ValueError("no checkpoint set given")
     steps = {} if episode_steps is None else {"episode_steps": episode_steps}
-    vlas = load_policies(checkpoints, seed) if "small_vla" in policies else {}
+    vlas = [load_policies(c, seed) for c in sets] if "small_vla" in policies else []
     rows = []
     for pname in policies:
         names = tasks.get(pname, ()) if isinstance(tasks, dict) else tasks
@@ -238,24 +281,41 @@ def sweep(
             try:
                 for method in methods:
                     if pname == "planner":
-                        policy: Any = ManipPlanner(name, fps=task.fps)
-                        offsets: tuple[int, ...] | None = None
+                        runs: list[tuple[Any, tuple[int, ...] | None]] = [
+                            (ManipPlanner(name, fps=task.fps), None)
+                        ]
                     else:
-                        policy, offsets = vlas[METHODS[method].variant]
+                        runs = [v[METHODS[method].variant] for v in vlas]
                     for delay in delays:
                         for q in quantizations:
-                            if not runnable(method, delay, q, policy.horizon, pname, min_k):
+                            if not runnable(method, delay, q, runs[0][0].horizon, pname, min_k):
                                 continue
-                            row = evaluate(
-                                task, policy, method, delay, q, seed=seed,
-                                trained_offsets=offsets, policy_name=pname, min_k=min_k,
-                            )  # fmt: skip
+                            per_set = [
+                                evaluate(
+                                    task,
+                                    policy,
+                                    method,
+                                    delay,
+                                    q,
+                                    seed=seed,
+                                    trained_offsets=offsets,
+                                    policy_name=pname,
+                                    min_k=min_k,
+                                )
+                                for policy, offsets in runs
+                            ]
+                            row = pool(per_set, float(task.fps))
                             rows.append(row)
                             if log:
+                                spread = (
+                                    " per set " + "/".join(f"{x:.2f}" for x in row["per_set"])
+                                    if len(per_set) > 1
+                                    else ""
+                                )
                                 print(
                                     f"{name:10s} {pname:9s} {method:16s} Δ={delay} q={q:g}: "
-                                    f"success {row['success_rate']:.2f} ± {row['ci95']:.2f}, "
-                                    f"completion {row['completion_s']:.2f} s "
+                                    f"success {row['success_rate']:.2f} ± {row['ci95']:.2f}"
+                                    f"{spread}, completion {row['completion_s']:.2f} s "
                                     f"({row['wall_s']:.1f} s wall)",
                                     flush=True,
                                 )
@@ -424,11 +484,24 @@ def plot(rows: list[dict[str, Any]], path: Path, delay: int, title: str = "") ->
 # ---- training the shipped checkpoints ---------------------------------------------------
 
 
-def train(out: Path, episodes_per_task: int, steps: int | None = None) -> dict[str, Any]:
+def train_sets(out: Path, seeds: tuple[int, ...] = TRAIN_SEEDS) -> list[Path]:
+    """The checkpoint sets `train` writes: out/checkpoints/seed{N}."""
+    return [out / "checkpoints" / f"seed{t}" for t in seeds]
+
+
+def train(
+    out: Path,
+    episodes_per_task: int,
+    steps: int | None = None,
+    seeds: tuple[int, ...] = TRAIN_SEEDS,
+    encoder_args: tuple[str, ...] = (),
+) -> dict[str, Any]:
     """Record the demonstrations (LeRobotDataset v3.0 at out/dataset), pre-train the keypoint
     image encoder on simulator labels (out/encoder.safetensors,
     `vlash.sim.manip.encoder_pretrain`), and fine-tune both small-VLA variants from it with
-    the trainer (`vlash train`'s code path and configs). Existing outputs are reused."""
+    the trainer (`vlash train`'s code path and configs), once per training seed into
+    out/checkpoints/seed{N} (`train_sets`). encoder_args: extra `encoder_pretrain` flags.
+    Existing outputs are reused."""
     import draccus
 
     from vlash.sim.manip import encoder_pretrain as _encoder_pretrain
@@ -453,13 +526,14 @@ def train(out: Path, episodes_per_task: int, steps: int | None = None) -> dict[s
     encoder = out / "encoder.safetensors"
     if not encoder.exists():
         t0 = time.perf_counter()
-        _encoder_pretrain.main(["--out", str(encoder)])
+        _encoder_pretrain.main(["--out", str(encoder), *encoder_args])
         info["encoder_pretrain_s"] = round(time.perf_counter() - t0, 1)
-    for variant in VARIANTS:
+    for train_seed, variant in [(t, v) for t in seeds for v in VARIANTS]:
         args = [
             f"--dataset.root={root}",
-            f"--output_dir={checkpoint_dir(out / 'checkpoints', variant)}",
+            f"--output_dir={checkpoint_dir(train_sets(out, seeds)[seeds.index(train_seed)], variant)}",
             f"--policy.init_encoder={encoder}",
+            f"--seed={train_seed}",
         ]
         if steps is not None:
             args += [
@@ -474,7 +548,7 @@ def train(out: Path, episodes_per_task: int, steps: int | None = None) -> dict[s
         )
         t0 = time.perf_counter()
         res = trainer.train(cfg)
-        info[variant] = {
+        info[f"seed{train_seed}/{variant}"] = {
             "wall_s": round(time.perf_counter() - t0, 1),
             "final_loss": float(np.mean(res.losses[-100:])) if res.losses else None,
             "steps": res.step,
@@ -487,12 +561,27 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--quick", action="store_true", help="Δ in {0,2}, q in {1,2}, 8 envs per task")
     p.add_argument("--json", type=Path, default=None, help="also write the JSON here")
     p.add_argument("--out", type=Path, default=DEFAULT_OUT, help="output directory")
-    p.add_argument("--checkpoints", type=Path, default=None,
-                   help="directory with small_vla-{plain,offsets} (default: out/checkpoints "
-                   "when --train, else the shipped ones)")  # fmt: skip
+    p.add_argument("--checkpoints", default=None,
+                   help="comma-separated dirs, each with small_vla-{plain,offsets} (one per "
+                   "training seed; rows pool them); default: the --train ones when --train, "
+                   "else the shipped seed0,seed1")  # fmt: skip
     p.add_argument("--train", action="store_true", help="record the demos and retrain first")
     p.add_argument("--episodes", type=int, default=DEMO_EPISODES, help="--train: demos per task")
     p.add_argument("--steps", type=int, default=None, help="--train: override the configs' steps")
+    p.add_argument(
+        "--encoder-steps",
+        type=int,
+        default=None,
+        help="--train: encoder pre-training steps (its default: 2,000)",
+    )
+    p.add_argument(
+        "--encoder-envs",
+        type=int,
+        default=None,
+        help="--train: envs per expert rollout for the encoder's frames (32)",
+    )
+    p.add_argument("--train-seeds", default=",".join(map(str, TRAIN_SEEDS)),
+                   help="--train: training seeds, one checkpoint set each")  # fmt: skip
     p.add_argument("--tasks", default=",".join(TASKS))
     p.add_argument("--policies", default=",".join(POLICIES), help="small_vla, planner")
     p.add_argument("--methods", default=",".join(METHODS))
@@ -514,9 +603,18 @@ def main(argv: list[str] | None = None) -> int:
     torch.set_num_threads(1)
     t0 = time.perf_counter()
     training = None
+    train_seeds = tuple(int(x) for x in a.train_seeds.split(",") if x)
     if a.train:
-        training = train(a.out, a.episodes, a.steps)
-    ckpt = a.checkpoints or (a.out / "checkpoints" if a.train else SHIPPED_CHECKPOINTS)
+        enc = [] if a.encoder_steps is None else ["--steps", str(a.encoder_steps)]
+        enc += [] if a.encoder_envs is None else ["--envs", str(a.encoder_envs)]
+        training = train(a.out, a.episodes, a.steps, train_seeds, tuple(enc))
+    ckpt: list[Path] = (
+        [Path(x) for x in a.checkpoints.split(",") if x]
+        if a.checkpoints
+        else train_sets(a.out, train_seeds)
+        if a.train
+        else list(SHIPPED_CHECKPOINT_SETS)
+    )
     delays = (
         tuple(int(x) for x in a.delays.split(",")) if a.delays else ((0, 2) if a.quick else DELAYS)
     )
@@ -556,13 +654,14 @@ def main(argv: list[str] | None = None) -> int:
         pngs.append(str(png))
     payload = {
         "benchmark": "manipulation",
-        "checkpoints": str(ckpt),
+        "checkpoints": [str(c) for c in ckpt],
         "grid": {
             "tasks": tasks if isinstance(tasks, dict) else {p: tasks for p in policies},
             "methods": methods,
             "delays": delays,
             "q": qs,
             "n": n,
+            "checkpoint_sets": len(ckpt) if "small_vla" in policies else 0,
             "horizon": 16,
             "K": f"max(delay, {a.min_k})",
             "fps": 20,
