@@ -106,3 +106,25 @@ def test_bench_manipulation_train_end_to_end(tmp_path):
     assert (out / "encoder.safetensors").exists()
     assert {r["method"] for r in payload["results"]} == {"sync", "vlash"}
     assert all(len(r["per_set"]) == 2 for r in payload["results"])
+
+
+@pytest.mark.skipif(not rendering_available(), reason="no offscreen GL (EGL)")
+def test_bench_manipulation_quick_grid(tmp_path):
+    """--quick's grid (short episodes here): 8 episodes a point for both policies, the small
+    VLA's split over the two shipped checkpoint sets, the small VLA on pick_place only."""
+    from vlash.cli import main
+
+    rc = main(
+        ["bench", "manipulation", "--quick", "--episode-steps", "4", "--methods", "sync,vlash",
+         "--out", str(tmp_path / "bench"), "--json", str(tmp_path / "q.json")]
+    )  # fmt: skip
+    assert rc == 0
+    payload = json.loads((tmp_path / "q.json").read_text())
+    rows = payload["results"]
+    small = [r for r in rows if r["policy"] == "small_vla"]
+    assert {r["task"] for r in small} == {"pick_place"}
+    assert {(r["delay"], r["q"]) for r in small} == {(0, 1.0), (0, 2.0), (2, 1.0), (2, 2.0)}
+    assert all(r["n"] == 8 and len(r["per_set"]) == 2 for r in small)
+    planner = [r for r in rows if r["policy"] == "planner"]
+    assert {r["task"] for r in planner} == set(bench.TASKS)
+    assert all(r["n"] == 8 and len(r["per_set"]) == 1 for r in planner)

@@ -41,8 +41,8 @@ Rows of `results`: {task, method, mode, variant, delay, q, K, n, success_rate, c
 completion_ticks, completion_s} (completion: mean over the successful envs of the tick the
 task was completed at, and that in seconds at the task's 20 fps), plus `targets` (the issue's
 three comparisons, computed from the rows) and a PNG of success and completion time vs q.
-`--quick`: the shipped checkpoint sets, Δ in {0, 2}, q in {1, 2}, 8 envs per task, the small
-VLA on pick_place only (the planner on all three tasks).
+`--quick`: the shipped checkpoint sets, Δ in {0, 2}, q in {1, 2}, 8 episodes a point (the
+small VLA: 4 envs per set, on pick_place only; the planner: 8 envs on all three tasks).
 """
 
 from __future__ import annotations
@@ -250,7 +250,7 @@ def sweep(
     methods: tuple[str, ...],
     delays: tuple[int, ...],
     quantizations: tuple[float, ...],
-    num_envs: int,
+    num_envs: int | dict[str, int],
     seed: int = 0,
     log: bool = True,
     episode_steps: int | None = None,
@@ -261,7 +261,8 @@ def sweep(
     for all. policies: "small_vla" (the checkpoints) and / or "planner" (the scripted chunk
     planner, `vlash.sim.manip.planner`, the ceiling of a policy that plans correctly; it
     reads no image, so its envs do not render). tasks: one tuple for every policy, or a
-    tuple per policy. checkpoints: one dir with small_vla-{plain,offsets}, or several (one
+    tuple per policy. num_envs: per task and checkpoint set, one for all or one per policy.
+    checkpoints: one dir with small_vla-{plain,offsets}, or several (one
     per training seed): each small-VLA point runs with every set and the rows are pooled
     (`pool`)."""
     from vlash.sim.manip.planner import ManipPlanner
@@ -277,7 +278,8 @@ def sweep(
         names = tasks.get(pname, ()) if isinstance(tasks, dict) else tasks
         for name in names:
             config = ManipConfig(render=pname != "planner", **steps)
-            task = make_manip_task(name, num_envs, seed=seed, config=config)
+            envs = num_envs[pname] if isinstance(num_envs, dict) else num_envs
+            task = make_manip_task(name, envs, seed=seed, config=config)
             try:
                 for method in methods:
                     if pname == "planner":
@@ -558,7 +560,11 @@ def train(
 
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(prog="vlash bench manipulation", description=__doc__.split("\n")[0])
-    p.add_argument("--quick", action="store_true", help="Δ in {0,2}, q in {1,2}, 8 envs per task")
+    p.add_argument(
+        "--quick",
+        action="store_true",
+        help="Δ in {0,2}, q in {1,2}, 8 episodes a point (small VLA: 4 envs per checkpoint set)",
+    )
     p.add_argument("--json", type=Path, default=None, help="also write the JSON here")
     p.add_argument("--out", type=Path, default=DEFAULT_OUT, help="output directory")
     p.add_argument("--checkpoints", default=None,
@@ -623,7 +629,9 @@ def main(argv: list[str] | None = None) -> int:
         if a.q
         else ((1.0, 2.0) if a.quick else QUANTIZATIONS)
     )
-    n = a.n or (8 if a.quick else 32)
+    n: int | dict[str, int] = a.n or 32
+    if a.quick and a.n is None:  # 8 episodes a point, split over the checkpoint sets
+        n = {"planner": 8, "small_vla": max(1, 8 // len(ckpt))}
     tasks: tuple[str, ...] | dict[str, tuple[str, ...]] = tuple(t for t in a.tasks.split(",") if t)
     if a.quick and a.tasks == ",".join(TASKS):  # the small VLA on pick_place only
         tasks = {"planner": TASKS, "small_vla": ("pick_place",)}
