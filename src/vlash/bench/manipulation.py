@@ -63,12 +63,12 @@ TASKS = ("pick_place", "stack", "sort")
 DELAYS = (0, 1, 2, 3)
 QUANTIZATIONS = (1.0, 1.5, 2.0, 3.0)
 VARIANTS = ("plain", "offsets")
-SHIPPED_CHECKPOINT_SETS = tuple(
-    Path(__file__).resolve().parent.parent / "assets" / "manip" / f"seed{i}" for i in (0, 1)
-)
-"""small_vla-{plain,offsets} trained with seeds 0 and 1 (otherwise identical runs)."""
 TRAIN_SEEDS = (0, 1)
-"""small_vla-plain and small_vla-offsets, trained by `--train` (see the module docstring)."""
+"""Training seeds of the shipped checkpoint sets, and what `--train` trains by default."""
+SHIPPED_CHECKPOINT_SETS = tuple(
+    Path(__file__).resolve().parent.parent / "assets" / "manip" / f"seed{t}" for t in TRAIN_SEEDS
+)
+"""small_vla-{plain,offsets} per training seed (otherwise identical runs; module docstring)."""
 CONFIGS = Path(__file__).resolve().parents[3] / "configs" / "train"
 """The training configs (present in a source checkout)."""
 DEFAULT_OUT = Path("outputs/manip")
@@ -530,10 +530,11 @@ def train(
         t0 = time.perf_counter()
         _encoder_pretrain.main(["--out", str(encoder), *encoder_args])
         info["encoder_pretrain_s"] = round(time.perf_counter() - t0, 1)
-    for train_seed, variant in [(t, v) for t in seeds for v in VARIANTS]:
+    runs = [(t, d, v) for t, d in zip(seeds, train_sets(out, seeds), strict=True) for v in VARIANTS]
+    for train_seed, set_dir, variant in runs:
         args = [
             f"--dataset.root={root}",
-            f"--output_dir={checkpoint_dir(train_sets(out, seeds)[seeds.index(train_seed)], variant)}",
+            f"--output_dir={checkpoint_dir(set_dir, variant)}",
             f"--policy.init_encoder={encoder}",
             f"--seed={train_seed}",
         ]
