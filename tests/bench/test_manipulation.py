@@ -86,26 +86,39 @@ def test_bench_manipulation_end_to_end(tmp_path, capsys):
 
 @pytest.mark.skipif(not rendering_available(), reason="no offscreen GL (EGL)")
 def test_bench_manipulation_train_end_to_end(tmp_path):
-    """--train at tiny size: demos recorded, encoder pre-trained, both variants trained per
-    training seed through the trainer, then the sweep runs on what it trained."""
+    """--train at tiny size: demos recorded, the small VLA's encoder pre-trained and the
+    untrained SmolVLA written, both variants of both policies trained per training seed
+    through the trainer, then the sweep runs on what it trained."""
     from vlash.cli import main
 
     out = tmp_path / "bench"
     rc = main(
         ["bench", "manipulation", "--train", "--episodes", "1", "--steps", "2",
          "--encoder-steps", "2", "--encoder-envs", "2", "--train-seeds", "0,1",
-         "--tasks", "pick_place", "--policies", "small_vla", "--methods", "sync,vlash",
+         "--tasks", "pick_place", "--policies", "small_vla,smolvla", "--methods", "sync,rtc,vlash",
          "--delays", "1", "--q", "1", "--n", "2", "--episode-steps", "6", "--out", str(out),
          "--json", str(tmp_path / "m.json")]
     )  # fmt: skip
     assert rc == 0
     payload = json.loads((tmp_path / "m.json").read_text())
     assert payload["checkpoints"] == [str(out / "checkpoints" / f"seed{t}") for t in (0, 1)]
-    assert set(payload["training"]) >= {f"seed{t}/{v}" for t in (0, 1) for v in bench.VARIANTS}
-    assert all(payload["training"][f"seed{t}/plain"]["steps"] == 2 for t in (0, 1))
+    runs = {f"seed{t}/{p}-{v}" for t in (0, 1) for p in bench.LEARNED for v in bench.VARIANTS}
+    assert set(payload["training"]) >= runs
+    assert all(payload["training"][r]["steps"] == 2 for r in runs)
     assert (out / "encoder.safetensors").exists()
-    assert {r["method"] for r in payload["results"]} == {"sync", "vlash"}
-    assert all(len(r["per_set"]) == 2 for r in payload["results"])
+    assert (out / "smolvla_base" / "config.json").exists()
+    rows = payload["results"]
+    assert {(r["policy"], r["method"]) for r in rows} == {
+        (p, m) for p in bench.LEARNED for m in ("sync", "rtc", "vlash")
+    }
+    assert all(len(r["per_set"]) == 2 for r in rows)
+    assert {t["policy"] for t in payload["targets"]} == set(bench.LEARNED)
+
+
+def test_smolvla_needs_trained_checkpoints(tmp_path):
+    """No SmolVLA ships: asking for it without --train or --checkpoints names the fix."""
+    with pytest.raises(FileNotFoundError, match="--train --policies smolvla"):
+        bench.load_policies(bench.SHIPPED_CHECKPOINT_SETS[0], policy="smolvla")
 
 
 @pytest.mark.skipif(not rendering_available(), reason="no offscreen GL (EGL)")

@@ -152,56 +152,12 @@ def build_pi05(tiny: bool, device: str, dtype: str, **overrides: Any) -> Any:
 def write_smolvlm(directory: Path, tiny: bool) -> str:
     """A SmolVLM config + processor (character tokenizer) in `directory`; full size uses the
     published SmolVLM2-500M shapes. Returns the label recorded in the JSON."""
-    from tokenizers import Tokenizer, models, pre_tokenizers
-    from transformers import PreTrainedTokenizerFast, SmolVLMConfig
-    from transformers.models.smolvlm import (  # type: ignore[attr-defined]
-        SmolVLMImageProcessor,
-        SmolVLMProcessor,
-        SmolVLMVideoProcessor,
-    )
+    from vlash.policies import local_smolvlm
 
-    specials = ["<pad>", "<unk>", "<fake_token_around_image>", "<image>", "<global-img>",
-                "<end_of_utterance>"]  # fmt: skip
-    vocab = {t: i for i, t in enumerate(specials + [chr(c) for c in range(32, 127)])}
-    tk = Tokenizer(models.WordLevel(vocab, unk_token="<unk>"))
-    tk.pre_tokenizer = pre_tokenizers.Split("", "isolated")
-    tok = PreTrainedTokenizerFast(
-        tokenizer_object=tk,
-        pad_token="<pad>",
-        unk_token="<unk>",
-        extra_special_tokens={
-            "fake_image_token": "<fake_token_around_image>",
-            "image_token": "<image>",
-            "global_image_token": "<global-img>",
-            "end_of_utterance_token": "<end_of_utterance>",
-        },
+    local_smolvlm.write_smolvlm(
+        directory, local_smolvlm.TINY if tiny else local_smolvlm.SMOLVLM2_500M
     )
-    if tiny:
-        text = dict(model_type="llama", hidden_size=64, intermediate_size=128, num_hidden_layers=4,
-                    num_attention_heads=4, num_key_value_heads=2, head_dim=16, vocab_size=len(vocab))  # fmt: skip
-        vision = dict(hidden_size=32, intermediate_size=64, num_hidden_layers=1,
-                      num_attention_heads=2, patch_size=8, image_size=32)  # fmt: skip
-        scale, size, seq, label = 2, 32, 4, "tiny local SmolVLM (4 layers, width 64)"
-    else:
-        text = dict(model_type="llama", hidden_size=960, intermediate_size=2560, num_hidden_layers=32,
-                    num_attention_heads=15, num_key_value_heads=5, head_dim=64, vocab_size=49280,
-                    rope_theta=100000.0, max_position_embeddings=8192, rms_norm_eps=1e-5)  # fmt: skip
-        vision = dict(hidden_size=768, intermediate_size=3072, num_hidden_layers=12,
-                      num_attention_heads=12, patch_size=16, image_size=512)  # fmt: skip
-        scale, size, seq, label = 4, 512, 64, SMOLVLM2_500M
-    SmolVLMConfig(  # type: ignore[call-arg]
-        text_config=text, vision_config=vision, scale_factor=scale, image_token_id=vocab["<image>"]
-    ).save_pretrained(directory)
-    ip = SmolVLMImageProcessor(
-        do_resize=False, do_image_splitting=False, max_image_size={"longest_edge": size}
-    )
-    SmolVLMProcessor(
-        image_processor=ip,
-        tokenizer=tok,
-        video_processor=SmolVLMVideoProcessor(),
-        image_seq_len=seq,
-    ).save_pretrained(directory)
-    return label
+    return "tiny local SmolVLM (4 layers, width 64)" if tiny else SMOLVLM2_500M
 
 
 def build_smolvla(tiny: bool, device: str, vlm_dir: Path, **overrides: Any) -> Any:

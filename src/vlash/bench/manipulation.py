@@ -119,7 +119,11 @@ def execution_horizon(delay: int, min_k: int = EXECUTION_HORIZON) -> int:
     return max(delay, min_k)
 
 
-POLICIES = ("small_vla", "planner")
+POLICIES = ("small_vla", "planner", "smolvla")
+DEFAULT_POLICIES = ("small_vla", "planner")
+"""What runs without --policies: the policies with shipped checkpoints (or none needed)."""
+LEARNED = ("small_vla", "smolvla")
+"""Policies loaded from checkpoint sets (dirs with {policy}-{plain,offsets})."""
 PLANNER_METHODS = ("sync", "naive", "vlash", "vlash_lag")
 """The planner has no RTC guidance, and no checkpoint variants (vlash_no_offsets = vlash)."""
 
@@ -156,6 +160,8 @@ def evaluate(
 ) -> dict[str, Any]:
     """One grid point on `task` (a `ManipTask` batch): reset with `seed`, run every env to
     the end under the engine, read success and completion ticks."""
+    import torch
+
     from vlash.core.rollforward import ActionRollForward
     from vlash.runtime.clock import SimClock
     from vlash.runtime.engine import Engine, EngineConfig
@@ -164,6 +170,7 @@ def evaluate(
 
     m = METHODS[method]
     k = execution_horizon(delay, min_k)
+    torch.manual_seed(seed)  # LeRobot policies sample their noise from the global RNG
     engine = Engine(
         task,
         SimulatedDelayWorker(policy, delay),
@@ -203,18 +210,28 @@ def evaluate(
     }
 
 
-def checkpoint_dir(root: Path, variant: str) -> Path:
-    return root / f"small_vla-{variant}"
+def checkpoint_dir(root: Path, variant: str, policy: str = "small_vla") -> Path:
+    return root / f"{policy}-{variant}"
 
 
-def load_policies(root: Path, seed: int = 0) -> dict[str, tuple[Any, tuple[int, ...]]]:
-    """variant -> (small VLA policy, its trained offsets)."""
+def load_policies(
+    root: Path, seed: int = 0, policy: str = "small_vla"
+) -> dict[str, tuple[Any, tuple[int, ...]]]:
+    """variant -> (the learned policy, its trained offsets). small_vla seeds its own sampling
+    noise; smolvla (LeRobot) draws from torch's global RNG, seeded per point (`evaluate`)."""
     from vlash.policies import pretrained
 
     out = {}
     for variant in VARIANTS:
-        policy, meta = pretrained.load(checkpoint_dir(root, variant), seed=seed)
-        out[variant] = (policy, tuple(meta.trained_offsets))
+        d = checkpoint_dir(root, variant, policy)
+        if not d.exists():
+            raise FileNotFoundError(
+                f"no {policy} checkpoint at {d}: train it (`vlash bench manipulation --train "
+                f"--policies {policy}`) or pass --checkpoints with the dirs that hold it"
+            )
+        kw = {"seed": seed} if policy == "small_vla" else {}
+        loaded, meta = pretrained.load(d, **kw)
+        out[variant] = (loaded, tuple(meta.trained_offsets))
     return out
 
 
@@ -254,16 +271,16 @@ def sweep(
     seed: int = 0,
     log: bool = True,
     episode_steps: int | None = None,
-    policies: tuple[str, ...] = POLICIES,
+    policies: tuple[str, ...] = DEFAULT_POLICIES,
     min_k: int = EXECUTION_HORIZON,
 ) -> list[dict[str, Any]]:
     """Every runnable (policy, task, method, Δ, q) point; the same seed (initial layouts)
-    for all. policies: "small_vla" (the checkpoints) and / or "planner" (the scripted chunk
-    planner, `vlash.sim.manip.planner`, the ceiling of a policy that plans correctly; it
-    reads no image, so its envs do not render). tasks: one tuple for every policy, or a
-    tuple per policy. num_envs: per task and checkpoint set, one for all or one per policy.
-    checkpoints: one dir with small_vla-{plain,offsets}, or several (one
-    per training seed): each small-VLA point runs with every set and the rows are pooled
+    for all. policies: "small_vla" / "smolvla" (the checkpoints: `LEARNED`) and / or
+    "planner" (the scripted chunk planner, `vlash.sim.manip.planner`, the ceiling of a
+    policy that plans correctly; it reads no image, so its envs do not render). tasks: one
+    tuple for every policy, or a tuple per policy. num_envs: per task and checkpoint set, one
+    for all or one per policy. checkpoints: one dir with {policy}-{plain,offsets}, or several
+    (one per training seed): each learned point runs with every set and the rows are pooled
     (`pool`)."""
     from vlash.sim.manip.planner import ManipPlanner
     from vlash.sim.manip.tasks import ManipConfig, make_manip_task
@@ -272,7 +289,7 @@ def sweep(
     if not sets:
         raise ValueError("no checkpoint set given")
     steps = {} if episode_steps is None else {"episode_steps": episode_steps}
-    vlas = [load_policies(c, seed) for c in sets] if "small_vla" in policies else []
+    learned = {p: [load_policies(c, seed, p) for c in sets] for p in policies if p in LEARNED}
     rows = []
     for pname in policies:
         names = tasks.get(pname, ()) if isinstance(tasks, dict) else tasks
@@ -287,7 +304,7 @@ def sweep(
                             (ManipPlanner(name, fps=task.fps), None)
                         ]
                     else:
-                        runs = [v[METHODS[method].variant] for v in vlas]
+                        runs = [v[METHODS[method].variant] for v in learned[pname]]
                     for delay in delays:
                         for q in quantizations:
                             if not runnable(method, delay, q, runs[0][0].horizon, pname, min_k):
@@ -497,13 +514,16 @@ def train(
     steps: int | None = None,
     seeds: tuple[int, ...] = TRAIN_SEEDS,
     encoder_args: tuple[str, ...] = (),
+    policies: tuple[str, ...] = ("small_vla",),
 ) -> dict[str, Any]:
-    """Record the demonstrations (LeRobotDataset v3.0 at out/dataset), pre-train the keypoint
-    image encoder on simulator labels (out/encoder.safetensors,
-    `vlash.sim.manip.encoder_pretrain`), and fine-tune both small-VLA variants from it with
-    the trainer (`vlash train`'s code path and configs), once per training seed into
-    out/checkpoints/seed{N} (`train_sets`). encoder_args: extra `encoder_pretrain` flags.
-    Existing outputs are reused."""
+    """Record the demonstrations (LeRobotDataset v3.0 at out/dataset), then per learned
+    policy in `policies` build its starting point and fine-tune both variants with the
+    trainer (`vlash train`'s code path and the configs/train/{policy}_manip_*.yaml configs),
+    once per training seed into out/checkpoints/seed{N} (`train_sets`). small_vla: its
+    keypoint image encoder pre-trained on simulator labels (out/encoder.safetensors,
+    `vlash.sim.manip.encoder_pretrain`; encoder_args: extra flags). smolvla: an untrained
+    LeRobot SmolVLA at out/smolvla_base (`vlash.sim.manip.smolvla_base`). Existing outputs
+    are reused."""
     import draccus
 
     from vlash.sim.manip import encoder_pretrain as _encoder_pretrain
@@ -525,17 +545,32 @@ def train(
             "frames": stats.frames,
             "wall_s": round(stats.wall_s, 1),
         }
-    encoder = out / "encoder.safetensors"
-    if not encoder.exists():
-        t0 = time.perf_counter()
-        _encoder_pretrain.main(["--out", str(encoder), *encoder_args])
-        info["encoder_pretrain_s"] = round(time.perf_counter() - t0, 1)
-    runs = [(t, d, v) for t, d in zip(seeds, train_sets(out, seeds), strict=True) for v in VARIANTS]
-    for train_seed, set_dir, variant in runs:
+    start: dict[str, str] = {}
+    if "small_vla" in policies:
+        encoder = out / "encoder.safetensors"
+        if not encoder.exists():
+            t0 = time.perf_counter()
+            _encoder_pretrain.main(["--out", str(encoder), *encoder_args])
+            info["encoder_pretrain_s"] = round(time.perf_counter() - t0, 1)
+        start["small_vla"] = f"--policy.init_encoder={encoder}"
+    if "smolvla" in policies:
+        from vlash.sim.manip import smolvla_base
+
+        base = out / "smolvla_base"
+        if not (base / "config.json").exists():
+            smolvla_base.write_base(base, root)
+        start["smolvla"] = f"--policy.pretrained_path={base}"
+    runs = [
+        (t, d, p, v)
+        for t, d in zip(seeds, train_sets(out, seeds), strict=True)
+        for p in policies
+        for v in VARIANTS
+    ]
+    for train_seed, set_dir, policy, variant in runs:
         args = [
             f"--dataset.root={root}",
-            f"--output_dir={checkpoint_dir(set_dir, variant)}",
-            f"--policy.init_encoder={encoder}",
+            f"--output_dir={checkpoint_dir(set_dir, variant, policy)}",
+            start[policy],
             f"--seed={train_seed}",
         ]
         if steps is not None:
@@ -546,12 +581,12 @@ def train(
             ]
         cfg = draccus.parse(
             TrainConfig,
-            config_path=str(CONFIGS / f"small_vla_manip_{variant}.yaml"),
+            config_path=str(CONFIGS / f"{policy}_manip_{variant}.yaml"),
             args=args,
         )
         t0 = time.perf_counter()
         res = trainer.train(cfg)
-        info[f"seed{train_seed}/{variant}"] = {
+        info[f"seed{train_seed}/{policy}-{variant}"] = {
             "wall_s": round(time.perf_counter() - t0, 1),
             "final_loss": float(np.mean(res.losses[-100:])) if res.losses else None,
             "steps": res.step,
@@ -569,10 +604,12 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--json", type=Path, default=None, help="also write the JSON here")
     p.add_argument("--out", type=Path, default=DEFAULT_OUT, help="output directory")
     p.add_argument("--checkpoints", default=None,
-                   help="comma-separated dirs, each with small_vla-{plain,offsets} (one per "
-                   "training seed; rows pool them); default: the --train ones when --train, "
-                   "else the shipped seed0,seed1")  # fmt: skip
-    p.add_argument("--train", action="store_true", help="record the demos and retrain first")
+                   help="comma-separated dirs, each with {policy}-{plain,offsets} for the "
+                   "learned policies run (one per training seed; rows pool them); default: "
+                   "the --train ones when --train, else the shipped seed0,seed1 (small_vla "
+                   "only)")  # fmt: skip
+    p.add_argument("--train", action="store_true",
+                   help="record the demos and retrain the learned --policies first")  # fmt: skip
     p.add_argument("--episodes", type=int, default=DEMO_EPISODES, help="--train: demos per task")
     p.add_argument("--steps", type=int, default=None, help="--train: override the configs' steps")
     p.add_argument(
@@ -590,7 +627,9 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--train-seeds", default=",".join(map(str, TRAIN_SEEDS)),
                    help="--train: training seeds, one checkpoint set each")  # fmt: skip
     p.add_argument("--tasks", default=",".join(TASKS))
-    p.add_argument("--policies", default=",".join(POLICIES), help="small_vla, planner")
+    p.add_argument("--policies", default=",".join(DEFAULT_POLICIES),
+                   help=f"comma-separated, of {', '.join(POLICIES)} (smolvla: no shipped "
+                   "checkpoints; --train or --checkpoints)")  # fmt: skip
     p.add_argument("--methods", default=",".join(METHODS))
     p.add_argument("--delays", default=None)
     p.add_argument("--q", default=None, help="quantization factors, comma-separated")
@@ -609,12 +648,17 @@ def main(argv: list[str] | None = None) -> int:
 
     torch.set_num_threads(1)
     t0 = time.perf_counter()
+    policies = tuple(x for x in a.policies.split(",") if x)
+    for x in policies:
+        if x not in POLICIES:
+            raise SystemExit(f"unknown policy {x!r}; valid: {list(POLICIES)}")
+    learned = tuple(x for x in policies if x in LEARNED)
     training = None
     train_seeds = tuple(int(x) for x in a.train_seeds.split(",") if x)
     if a.train:
         enc = [] if a.encoder_steps is None else ["--steps", str(a.encoder_steps)]
         enc += [] if a.encoder_envs is None else ["--envs", str(a.encoder_envs)]
-        training = train(a.out, a.episodes, a.steps, train_seeds, tuple(enc))
+        training = train(a.out, a.episodes, a.steps, train_seeds, tuple(enc), learned)
     ckpt: list[Path] = (
         [Path(x) for x in a.checkpoints.split(",") if x]
         if a.checkpoints
@@ -632,18 +676,14 @@ def main(argv: list[str] | None = None) -> int:
     )
     n: int | dict[str, int] = a.n or 32
     if a.quick and a.n is None:  # 8 episodes a point, split over the checkpoint sets
-        n = {"planner": 8, "small_vla": max(1, 8 // len(ckpt))}
+        n = {"planner": 8, **{x: max(1, 8 // len(ckpt)) for x in LEARNED}}
     tasks: tuple[str, ...] | dict[str, tuple[str, ...]] = tuple(t for t in a.tasks.split(",") if t)
-    if a.quick and a.tasks == ",".join(TASKS):  # the small VLA on pick_place only
-        tasks = {"planner": TASKS, "small_vla": ("pick_place",)}
+    if a.quick and a.tasks == ",".join(TASKS):  # the learned policies on pick_place only
+        tasks = {"planner": TASKS, **{x: ("pick_place",) for x in LEARNED}}
     methods = tuple(m for m in a.methods.split(",") if m)
     for m in methods:
         if m not in METHODS:
             raise SystemExit(f"unknown method {m!r}; valid: {list(METHODS)}")
-    policies = tuple(x for x in a.policies.split(",") if x)
-    for x in policies:
-        if x not in POLICIES:
-            raise SystemExit(f"unknown policy {x!r}; valid: {list(POLICIES)}")
     rows = sweep(
         ckpt, tasks, methods, delays, qs, n, seed=a.seed, episode_steps=a.episode_steps,
         policies=policies, min_k=a.min_k,
@@ -670,7 +710,7 @@ def main(argv: list[str] | None = None) -> int:
             "delays": delays,
             "q": qs,
             "n": n,
-            "checkpoint_sets": len(ckpt) if "small_vla" in policies else 0,
+            "checkpoint_sets": len(ckpt) if learned else 0,
             "horizon": 16,
             "K": f"max(delay, {a.min_k})",
             "fps": 20,

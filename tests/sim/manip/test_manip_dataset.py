@@ -1,6 +1,6 @@
 """Expert demonstrations written as a LeRobotDataset v3.0 with video, read back by LeRobot,
-and a few `vlash train` steps on them (small VLA; a tiny SmolVLA through the LeRobot
-adapter), the trained checkpoints then driving the sim through the engine."""
+and a few `vlash train` steps on them (small VLA; LeRobot's SmolVLA through the shipped
+configs), the trained checkpoints then driving the sim through the engine."""
 
 from __future__ import annotations
 
@@ -133,42 +133,51 @@ def test_offset_samples_keep_the_measured_gripper_closure(dataset_root):
     assert not set(np.unique(state[:, 1:, 5].numpy())) <= {0.0, 1.0}
 
 
-def test_vlash_train_tiny_smolvla_on_the_demos(dataset_root, tmp_path):
-    """A tiny random SmolVLA (built offline) fine-tuned through LeRobot's own policy and
-    processors; a useful SmolVLA does not train on a CPU in this budget."""
+@pytest.mark.parametrize("variant", ["plain", "offsets"])
+def test_shipped_smolvla_manip_configs_train_end_to_end(dataset_root, tmp_path, variant):
+    """configs/train/smolvla_manip_{plain,offsets}.yaml through `vlash train`: LeRobot's
+    SmolVLA and its real processors, built from the demos by `vlash.sim.manip.smolvla_base`
+    (a tiny 32 px SmolVLM here), a few steps, the exported LeRobot checkpoint reloaded by
+    LeRobot and driving the sim."""
     pytest.importorskip("transformers")
-    import torch
-    from lerobot.configs.types import FeatureType, PolicyFeature
-    from lerobot.policies.factory import make_pre_post_processors
-    from lerobot.policies.smolvla.configuration_smolvla import SmolVLAConfig
+    import json
+    from pathlib import Path
+
     from lerobot.policies.smolvla.modeling_smolvla import SmolVLAPolicy
 
-    from tests.policies.tiny_smolvlm import write_tiny_smolvlm
-    from vlash.training.config import PolicyConfig
+    from vlash.cli import main
+    from vlash.policies import local_smolvlm
+    from vlash.sim.manip import smolvla_base
+    from vlash.training import cli
 
+    config = Path(__file__).resolve().parents[3] / "configs/train" / f"smolvla_manip_{variant}.yaml"
+    parsed = cli.parse([str(config)])
+    assert parsed.policy.type == "smolvla" and parsed.policy.horizon == smolvla_base.HORIZON
     root, _ = dataset_root
-    write_tiny_smolvlm(tmp_path / "vlm")
-    torch.manual_seed(0)
-    cfg = SmolVLAConfig(
-        vlm_model_name=str(tmp_path / "vlm"), load_vlm_weights=False, chunk_size=4, n_action_steps=4,
-        max_state_dim=8, max_action_dim=8, resize_imgs_with_padding=(32, 32), num_vlm_layers=4,
-        device="cpu", tokenizer_max_length=16,
-        input_features={"observation.state": PolicyFeature(FeatureType.STATE, (6,)),
-                        "observation.images.front": PolicyFeature(FeatureType.VISUAL, (3, 32, 32))},
-        output_features={"action": PolicyFeature(FeatureType.ACTION, (6,))},
+    base = smolvla_base.write_base(tmp_path / "base", root, shape=local_smolvlm.TINY)
+    written = json.loads((base / "config.json").read_text())
+    # nothing in a from-scratch SmolVLA is pre-trained: every part trains
+    assert not written["freeze_vision_encoder"] and not written["train_expert_only"]
+    assert written["vlm_model_name"] == str(base / "vlm")
+    out = tmp_path / "out"
+    rc = main(
+        ["train", str(config), f"--dataset.root={root}", f"--output_dir={out}", "--steps=2",
+         "--batch_size=2", "--save_every=2", f"--policy.pretrained_path={base}", "--progress=false"]
     )  # fmt: skip
-    ones = {"mean": torch.zeros(6), "std": torch.ones(6)}
-    pre, post = make_pre_post_processors(
-        cfg, dataset_stats={"observation.state": ones, "action": ones}
-    )
-    for obj in (SmolVLAPolicy(cfg), pre, post):
-        obj.save_pretrained(tmp_path / "policy")
-    policy = PolicyConfig(
-        type="smolvla", pretrained_path=str(tmp_path / "policy"), horizon=4, image_size=32
-    )
-    res, out = _train(root, tmp_path, policy, max_offset=1, shared=True)
-    assert len(res.losses) == 3 and np.isfinite(res.losses).all()
-    _drive(out, mode="vlash", delay=1, q=1.0)
+    assert rc in (0, None)
+    meta = _drive(out, mode="vlash" if variant == "offsets" else "rtc", delay=1, q=2.0)
+    assert meta.policy_type == "smolvla"
+    assert meta.trained_offsets == ((0, 1, 2, 3) if variant == "offsets" else (0,))
+    exported = next(p.parent for p in out.rglob("vlash.json"))
+    assert SmolVLAPolicy.from_pretrained(str(exported)).config.chunk_size == smolvla_base.HORIZON
+
+
+def test_smolvla_base_refuses_a_camera_of_another_size(dataset_root, tmp_path):
+    from vlash.sim.manip import smolvla_base
+
+    root, _ = dataset_root  # 32 px demos, MANIP_SMOLVLM reads 64 px
+    with pytest.raises(ValueError, match="does not match the VLM's 64 px"):
+        smolvla_base.write_base(tmp_path / "base", root)
 
 
 @pytest.mark.parametrize("variant", ["plain", "offsets"])
