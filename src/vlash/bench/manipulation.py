@@ -229,7 +229,7 @@ def load_policies(
                 f"no {policy} checkpoint at {d}: train it (`vlash bench manipulation --train "
                 f"--policies {policy}`) or pass --checkpoints with the dirs that hold it"
             )
-        kw = {"seed": seed} if policy == "small_vla" else {}
+        kw: dict[str, Any] = {"seed": seed} if policy == "small_vla" else {}
         loaded, meta = pretrained.load(d, **kw)
         out[variant] = (loaded, tuple(meta.trained_offsets))
     return out
