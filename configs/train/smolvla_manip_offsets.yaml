@@ -1,5 +1,5 @@
 # LeRobot SmolVLA on the MuJoCo manipulation suite (vlash.sim.manip), offset fine-tuning with shared observation (Delta_max = 3): the VLASH policy.
-# Base: an untrained SmolVLA with a small local SmolVLM (4 layers of width 128, 64 px camera,
+# Base: a SmolVLA with a small local SmolVLM (4 layers of width 128, 64 px camera,
 # every part trainable), written by `python -m vlash.sim.manip.smolvla_base` (also run by
 # `vlash bench manipulation --train --policies smolvla`): the published smolvla_base cannot be
 # downloaded offline. With hub access, --policy.pretrained_path=lerobot/smolvla_base.
@@ -9,9 +9,9 @@
 # on every batch; the loss is vlash's packed flow loss over SmolVLA's backbone.
 # 16 observations per step (offsets: each with its max_offset + 1 = 4 branches packed in one sequence).
 output_dir: outputs/manip/checkpoints/smolvla-offsets
-steps: 6000
+steps: 5000
 batch_size: 16
-save_every: 3000
+save_every: 2500
 keep_last_n: 2
 log_every: 50
 num_threads: 1
@@ -33,5 +33,5 @@ optimizer:
   betas: [0.9, 0.95]
   weight_decay: 1.0e-10
   warmup_steps: 300
-  decay_steps: 6000
+  decay_steps: 5000
   decay_lr: 1.0e-5

@@ -28,7 +28,11 @@ demonstrations per task with DART-style drift (`DEMO_DRIFT`), recorded as a LeRo
 v3.0 with video, its encoder first pre-trained on simulator labels
 (`vlash.sim.manip.encoder_pretrain`). Both variants ship as package data for two training
 seeds (`SHIPPED_CHECKPOINT_SETS`, seed0 and seed1); `--train` records the demos, pre-trains
-and retrains them (`--train-seeds`).
+and retrains them (`--train-seeds`). LeRobot's SmolVLA (`--policies smolvla`): trained from
+scratch with the same trainer (configs/train/smolvla_manip_{plain,offsets}.yaml, a small
+local SmolVLM: `vlash.sim.manip.smolvla_base`; pretrained weights are not reachable
+offline), run through LeRobot's processors and `LeRobotChunkPolicy` (exact RTC included);
+no checkpoints ship, so it needs `--train` or `--checkpoints` with smolvla-{plain,offsets}.
 
 Training seeds: one checkpoint pair is one draw. Two runs of the same config on the same
 demos, differing only in the training seed, scored 18.8 % and 59.4 % on pick_place at Δ=0
@@ -515,15 +519,17 @@ def train(
     seeds: tuple[int, ...] = TRAIN_SEEDS,
     encoder_args: tuple[str, ...] = (),
     policies: tuple[str, ...] = ("small_vla",),
+    vision_args: tuple[str, ...] = (),
 ) -> dict[str, Any]:
     """Record the demonstrations (LeRobotDataset v3.0 at out/dataset), then per learned
     policy in `policies` build its starting point and fine-tune both variants with the
     trainer (`vlash train`'s code path and the configs/train/{policy}_manip_*.yaml configs),
     once per training seed into out/checkpoints/seed{N} (`train_sets`). small_vla: its
     keypoint image encoder pre-trained on simulator labels (out/encoder.safetensors,
-    `vlash.sim.manip.encoder_pretrain`; encoder_args: extra flags). smolvla: an untrained
-    LeRobot SmolVLA at out/smolvla_base (`vlash.sim.manip.smolvla_base`). Existing outputs
-    are reused."""
+    `vlash.sim.manip.encoder_pretrain`; encoder_args: extra flags). smolvla: a LeRobot
+    SmolVLA at out/smolvla_base, its vision tower pre-trained the same way
+    (`vlash.sim.manip.smolvla_base`; vision_args: extra flags). Existing outputs are
+    reused."""
     import draccus
 
     from vlash.sim.manip import encoder_pretrain as _encoder_pretrain
@@ -558,7 +564,9 @@ def train(
 
         base = out / "smolvla_base"
         if not (base / "config.json").exists():
-            smolvla_base.write_base(base, root)
+            t0 = time.perf_counter()
+            smolvla_base.main(["--dataset", str(root), "--out", str(base), *vision_args])
+            info["smolvla_base_s"] = round(time.perf_counter() - t0, 1)
         start["smolvla"] = f"--policy.pretrained_path={base}"
     runs = [
         (t, d, p, v)
@@ -616,7 +624,8 @@ def main(argv: list[str] | None = None) -> int:
         "--encoder-steps",
         type=int,
         default=None,
-        help="--train: encoder pre-training steps (its default: 2,000)",
+        help="--train: image-encoder pre-training steps (small VLA 2,000, SmolVLA's vision "
+        "tower 1,000)",
     )
     p.add_argument(
         "--encoder-envs",
@@ -658,7 +667,11 @@ def main(argv: list[str] | None = None) -> int:
     if a.train:
         enc = [] if a.encoder_steps is None else ["--steps", str(a.encoder_steps)]
         enc += [] if a.encoder_envs is None else ["--envs", str(a.encoder_envs)]
-        training = train(a.out, a.episodes, a.steps, train_seeds, tuple(enc), learned)
+        vision = [] if a.encoder_steps is None else ["--vision-steps", str(a.encoder_steps)]
+        vision += [] if a.encoder_envs is None else ["--envs", str(a.encoder_envs)]
+        training = train(
+            a.out, a.episodes, a.steps, train_seeds, tuple(enc), learned, tuple(vision)
+        )
     ckpt: list[Path] = (
         [Path(x) for x in a.checkpoints.split(",") if x]
         if a.checkpoints

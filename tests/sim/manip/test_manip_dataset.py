@@ -137,7 +137,7 @@ def test_offset_samples_keep_the_measured_gripper_closure(dataset_root):
 def test_shipped_smolvla_manip_configs_train_end_to_end(dataset_root, tmp_path, variant):
     """configs/train/smolvla_manip_{plain,offsets}.yaml through `vlash train`: LeRobot's
     SmolVLA and its real processors, built from the demos by `vlash.sim.manip.smolvla_base`
-    (a tiny 32 px SmolVLM here), a few steps, the exported LeRobot checkpoint reloaded by
+    (a tiny 32 px SmolVLM here, its vision tower pre-trained for 2 steps), a few steps, the exported LeRobot checkpoint reloaded by
     LeRobot and driving the sim."""
     pytest.importorskip("transformers")
     import json
@@ -147,14 +147,18 @@ def test_shipped_smolvla_manip_configs_train_end_to_end(dataset_root, tmp_path, 
 
     from vlash.cli import main
     from vlash.policies import local_smolvlm
-    from vlash.sim.manip import smolvla_base
+    from vlash.sim.manip import encoder_pretrain, smolvla_base
     from vlash.training import cli
 
     config = Path(__file__).resolve().parents[3] / "configs/train" / f"smolvla_manip_{variant}.yaml"
     parsed = cli.parse([str(config)])
     assert parsed.policy.type == "smolvla" and parsed.policy.horizon == smolvla_base.HORIZON
     root, _ = dataset_root
-    base = smolvla_base.write_base(tmp_path / "base", root, shape=local_smolvlm.TINY)
+    frames = encoder_pretrain.collect_frames(("pick_place",), 1, 1, 20, 32, seed=0)
+    base, errors = smolvla_base.write_base(
+        tmp_path / "base", root, shape=local_smolvlm.TINY, vision_frames=frames, vision_steps=2
+    )
+    assert set(errors) == {"pick_place"} and np.isfinite(errors["pick_place"])
     written = json.loads((base / "config.json").read_text())
     # nothing in a from-scratch SmolVLA is pre-trained: every part trains
     assert not written["freeze_vision_encoder"] and not written["train_expert_only"]

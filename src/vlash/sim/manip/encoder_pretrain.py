@@ -23,6 +23,7 @@ from __future__ import annotations
 
 import argparse
 import time
+from collections.abc import Callable
 from pathlib import Path
 
 import numpy as np
@@ -70,6 +71,52 @@ def collect_frames(
     return out
 
 
+def fit_positions(
+    encode: Callable[[Tensor], Tensor],
+    params: list[nn.Parameter],
+    feature_dim: int,
+    frames: dict[str, tuple[Tensor, Tensor]],
+    steps: int = 2000,
+    batch_size: int = 64,
+    lr: float = 1e-3,
+    seed: int = 0,
+) -> dict[str, float]:
+    """Train `params` (an image encoder: images [N, 3, S, S] in [0, 1] -> `encode` ->
+    features [N, feature_dim]) with one linear head per task to regress the standardized
+    object positions, a tenth of each task's frames held out. Returns per task the held-out
+    rms error in metres."""
+    heads = nn.ModuleDict(
+        {name: nn.Linear(feature_dim, y.shape[1]) for name, (_, y) in frames.items()}
+    )
+    opt = torch.optim.AdamW([*params, *heads.parameters()], lr=lr)
+    gen = torch.Generator().manual_seed(seed)
+    split, stats = {}, {}
+    for name, (x, y) in frames.items():
+        perm = torch.randperm(len(x), generator=gen)
+        cut = max(1, len(x) // 10)
+        split[name] = (perm[cut:], perm[:cut])
+        stats[name] = (y.mean(0), y.std(0).clamp_min(1e-3))
+    names = list(frames)
+    for step in range(steps):
+        name = names[step % len(names)]
+        x, y = frames[name]
+        train_idx = split[name][0]
+        idx = train_idx[torch.randint(len(train_idx), (batch_size,), generator=gen)]
+        mean, std = stats[name]
+        loss = ((heads[name](encode(x[idx])) - (y[idx] - mean) / std) ** 2).mean()
+        opt.zero_grad()
+        loss.backward()
+        opt.step()
+    errors = {}
+    with torch.no_grad():
+        for name, (x, y) in frames.items():
+            held = split[name][1]
+            mean, std = stats[name]
+            pred = heads[name](encode(x[held])) * std + mean
+            errors[name] = float(((pred - y[held]) ** 2).mean().sqrt())
+    return errors
+
+
 def pretrain(
     config: SmallVLAConfig,
     frames: dict[str, tuple[Tensor, Tensor]],
@@ -86,41 +133,14 @@ def pretrain(
     torch.manual_seed(seed)
     model = SmallVLA(config)
     assert model.keypoints is not None
-    heads = nn.ModuleDict(
-        {name: nn.Linear(2 * config.keypoints, y.shape[1]) for name, (_, y) in frames.items()}
-    )
+
+    def encode(images: Tensor) -> Tensor:
+        return model.keypoints(model.stem(images * 2.0 - 1.0)).flatten(1)  # type: ignore[misc]
+
     params = [p for n, p in model.named_parameters() if n.startswith(ENCODER_PREFIXES)]
-    opt = torch.optim.AdamW([*params, *heads.parameters()], lr=lr)
-    gen = torch.Generator().manual_seed(seed)
-    split, stats = {}, {}
-    for name, (x, y) in frames.items():
-        perm = torch.randperm(len(x), generator=gen)
-        cut = max(1, len(x) // 10)
-        split[name] = (perm[cut:], perm[:cut])
-        stats[name] = (y.mean(0), y.std(0).clamp_min(1e-3))
-
-    def predict(name: str, images: Tensor) -> Tensor:
-        points = model.keypoints(model.stem(images * 2.0 - 1.0))  # type: ignore[misc]
-        return heads[name](points.flatten(1))
-
-    names = list(frames)
-    for step in range(steps):
-        name = names[step % len(names)]
-        x, y = frames[name]
-        train_idx = split[name][0]
-        idx = train_idx[torch.randint(len(train_idx), (batch_size,), generator=gen)]
-        mean, std = stats[name]
-        loss = ((predict(name, x[idx]) - (y[idx] - mean) / std) ** 2).mean()
-        opt.zero_grad()
-        loss.backward()
-        opt.step()
-    errors = {}
-    with torch.no_grad():
-        for name, (x, y) in frames.items():
-            held = split[name][1]
-            mean, std = stats[name]
-            pred = predict(name, x[held]) * std + mean
-            errors[name] = float(((pred - y[held]) ** 2).mean().sqrt())
+    errors = fit_positions(
+        encode, params, 2 * config.keypoints, frames, steps, batch_size, lr, seed
+    )
     state = {k: v.detach().clone() for k, v in model.state_dict().items()}
     return {k: v for k, v in state.items() if k.startswith(ENCODER_PREFIXES)}, errors
 

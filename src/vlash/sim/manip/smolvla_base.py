@@ -5,9 +5,18 @@ The published SmolVLA (`lerobot/smolvla_base`, SmolVLM2-500M inside) cannot be d
 here, so this builds LeRobot's own `SmolVLAPolicy` and processors (`make_pre_post_processors`:
 normalization from the demos' statistics, LeRobot's tokenizer step) around a small SmolVLM
 written locally (`vlash.policies.local_smolvlm`, shape `MANIP_SMOLVLM`) with random weights,
-every part trainable (`freeze_vision_encoder` and `train_expert_only` off: nothing in it is
-pre-trained). With network access, `--policy.pretrained_path=lerobot/smolvla_base` in the
-same configs fine-tunes the real one instead (its 512 px input resizes the 64 px camera).
+every part trainable (`freeze_vision_encoder` and `train_expert_only` off).
+
+The stand-in for the VLM's pre-training: `--vision-steps N` first trains the vision tower and
+connector (the image tokens SmolVLA reads) to regress every cube's and pad's position from
+the camera, on scripted-expert frames (`encoder_pretrain.fit_positions`, the small VLA's
+recipe). From random weights, behaviour cloning on these demos does not learn to find the
+cube: measured, a from-scratch SmolVLA after 3,000 steps predicted the demos' chunks with
+0.088 rad error (0.105 with the images shuffled between samples, 0.137 holding the state)
+and scored 0/32 on pick_place. The simulator's labels are used here only; the policy sees
+the camera, the joint state and the instruction. With network access,
+`--policy.pretrained_path=lerobot/smolvla_base` in the same configs fine-tunes the real one
+instead (its 512 px input resizes the 64 px camera).
 
 The VLM directory's path is recorded in the checkpoint as given (SmolVLA and LeRobot's
 tokenizer step load it by name), so a relative `--out` (the default, outputs/manip/...) ties
@@ -15,12 +24,13 @@ the checkpoints to the working directory they were written from: run from the re
 root, as every manipulation command does.
 
     python -m vlash.sim.manip.smolvla_base --dataset outputs/manip/dataset \
-        --out outputs/manip/smolvla_base
+        --out outputs/manip/smolvla_base --vision-steps 1000
 """
 
 from __future__ import annotations
 
 import argparse
+import time
 from pathlib import Path
 from typing import Any
 
@@ -51,10 +61,15 @@ def write_base(
     horizon: int = HORIZON,
     num_steps: int = 10,
     seed: int = 0,
-) -> Path:
-    """An untrained SmolVLA checkpoint in LeRobot's layout at `out` (config.json,
-    model.safetensors, pre/post-processors) with its VLM directory at out/vlm. Features and
-    normalization statistics are the dataset's (LeRobot's metadata)."""
+    vision_frames: dict[str, tuple[Any, Any]] | None = None,
+    vision_steps: int = 1000,
+) -> tuple[Path, dict[str, float]]:
+    """A SmolVLA checkpoint in LeRobot's layout at `out` (config.json, model.safetensors,
+    pre/post-processors) with its VLM directory at out/vlm; features and normalization
+    statistics are the dataset's (LeRobot's metadata). vision_frames (`collect_frames`:
+    task -> images, object positions): pre-train the vision tower on them for
+    `vision_steps` first. Returns (out, per task the held-out position rms error in metres;
+    empty without pre-training)."""
     import torch
     from lerobot.datasets.lerobot_dataset import LeRobotDatasetMetadata
     from lerobot.policies.factory import make_pre_post_processors
@@ -94,15 +109,41 @@ def write_base(
     )
     torch.manual_seed(seed)
     policy = SmolVLAPolicy(config)
+    errors = (
+        pretrain_vision(policy, vision_frames, vision_steps, seed=seed) if vision_frames else {}
+    )
     pre, post = make_pre_post_processors(config, dataset_stats=meta.stats)
     policy.save_pretrained(str(out))
     pre.save_pretrained(str(out))
     post.save_pretrained(str(out))
-    return out
+    return out, errors
 
 
-def parameter_count(policy: Any) -> int:
-    return sum(p.numel() for p in policy.parameters())
+def pretrain_vision(
+    policy: Any, frames: dict[str, tuple[Any, Any]], steps: int, seed: int = 0
+) -> dict[str, float]:
+    """Train SmolVLA's vision tower + connector in place on object positions from the image
+    tokens it feeds the VLM (flattened, so the head sees where each token is), with the
+    policy's own image scaling ([0, 1] -> [-1, 1], `SmolVLAPolicy.prepare_images`)."""
+    from vlash.sim.manip.encoder_pretrain import fit_positions
+
+    vlm = policy.model.vlm_with_expert
+    parts = vlm.get_vlm_model()
+    params = [*parts.vision_model.parameters(), *parts.connector.parameters()]
+    size = policy.config.resize_imgs_with_padding[0]
+    image = next(iter(frames.values()))[0]
+    if tuple(image.shape[-2:]) != (size, size):
+        raise ValueError(f"frames are {tuple(image.shape[-2:])} px, the policy reads {size} px")
+    feature_dim = vlm.embed_image(image[:1] * 2.0 - 1.0).flatten(1).shape[1]
+    was_training = policy.training
+    policy.train()
+    try:
+        return fit_positions(
+            lambda x: vlm.embed_image(x * 2.0 - 1.0).flatten(1), params, feature_dim, frames,
+            steps, seed=seed,
+        )  # fmt: skip
+    finally:
+        policy.train(was_training)
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -110,9 +151,27 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--dataset", type=Path, default=Path("outputs/manip/dataset"))
     p.add_argument("--out", type=Path, default=Path("outputs/manip/smolvla_base"))
     p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--vision-steps", type=int, default=1000,
+                   help="vision pre-training steps on object positions (0: none)")  # fmt: skip
+    p.add_argument("--rollouts", type=int, default=2, help="expert rollouts per task, for frames")
+    p.add_argument("--envs", type=int, default=32)
     a = p.parse_args(argv)
-    write_base(a.out, a.dataset, seed=a.seed)
-    print(f"wrote {a.out}")
+    t0 = time.perf_counter()
+    frames = None
+    if a.vision_steps > 0:
+        from vlash.sim.manip.encoder_pretrain import collect_frames
+
+        frames = collect_frames(
+            ("pick_place", "stack", "sort"), a.rollouts, a.envs, 3, MANIP_SMOLVLM.image_size, a.seed
+        )
+    _, errors = write_base(
+        a.out, a.dataset, seed=a.seed, vision_frames=frames, vision_steps=a.vision_steps
+    )
+    rms = ", ".join(f"{k} {100 * v:.2f} cm" for k, v in errors.items())
+    print(
+        f"wrote {a.out} in {time.perf_counter() - t0:.0f} s"
+        + (f"; held-out rms {rms}" if rms else "")
+    )
     return 0
 
 
