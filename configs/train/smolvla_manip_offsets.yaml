@@ -2,7 +2,8 @@
 # Base: a SmolVLA with a small local SmolVLM (4 layers of width 128, 64 px camera,
 # every part trainable), written by `python -m vlash.sim.manip.smolvla_base` (also run by
 # `vlash bench manipulation --train --policies smolvla`): the published smolvla_base cannot be
-# downloaded offline. With hub access, --policy.pretrained_path=lerobot/smolvla_base.
+# downloaded offline. With hub access --policy.pretrained_path=lerobot/smolvla_base is the
+# intended route (not run here: no download; its camera keys may need renaming).
 # Demonstrations, action kinds and state sources: as configs/train/small_vla_manip_offsets.yaml
 # (absolute joint targets + a discrete gripper; state_from=action; the gripper's measured
 # closure is driven by no action). LeRobot's own preprocessor (normalization, tokenizer) runs

@@ -13,10 +13,11 @@ the camera, on scripted-expert frames (`encoder_pretrain.fit_positions`, the sma
 recipe). From random weights, behaviour cloning on these demos does not learn to find the
 cube: measured, a from-scratch SmolVLA after 3,000 steps predicted the demos' chunks with
 0.088 rad error (0.105 with the images shuffled between samples, 0.137 holding the state)
-and scored 0/32 on pick_place. The simulator's labels are used here only; the policy sees
+and scored 0/32 on pick_place; pre-trained this way and fine-tuned 5,000 steps it still
+scored 3/32 (README, docs/results/bench_manipulation_smolvla.json). The simulator's labels are used here only; the policy sees
 the camera, the joint state and the instruction. With network access,
-`--policy.pretrained_path=lerobot/smolvla_base` in the same configs fine-tunes the real one
-instead (its 512 px input resizes the 64 px camera).
+`--policy.pretrained_path=lerobot/smolvla_base` in the same configs is the intended route to
+the real one (not run here: it cannot be downloaded, and its camera keys may need renaming).
 
 The VLM directory's path is recorded in the checkpoint as given (SmolVLA and LeRobot's
 tokenizer step load it by name), so a relative `--out` (the default, outputs/manip/...) ties
