@@ -154,10 +154,11 @@ def write_smolvlm(directory: Path, tiny: bool) -> str:
     published SmolVLM2-500M shapes. Returns the label recorded in the JSON."""
     from vlash.policies import local_smolvlm
 
-    local_smolvlm.write_smolvlm(
-        directory, local_smolvlm.TINY if tiny else local_smolvlm.SMOLVLM2_500M
-    )
-    return "tiny local SmolVLM (4 layers, width 64)" if tiny else SMOLVLM2_500M
+    shape = local_smolvlm.TINY if tiny else local_smolvlm.SMOLVLM2_500M
+    local_smolvlm.write_smolvlm(directory, shape)
+    if not tiny:
+        return SMOLVLM2_500M
+    return f"tiny local SmolVLM ({shape.num_hidden_layers} layers, width {shape.hidden_size})"
 
 
 def build_smolvla(tiny: bool, device: str, vlm_dir: Path, **overrides: Any) -> Any:
