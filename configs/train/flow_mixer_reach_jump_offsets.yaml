@@ -27,13 +27,13 @@ optimizer:
   - 0.999
   weight_decay: 0.0001
   grad_clip_norm: 1.0
-  warmup_steps: 400
-  decay_steps: 8000
+  warmup_steps: 200
+  decay_steps: 4000
   decay_lr: 0.0
 output_dir: outputs/delays/checkpoints/reach_jump-delta-offsets
-steps: 8000
+steps: 4000
 batch_size: 256
-save_every: 8000
+save_every: 4000
 keep_last_n: 1
 log_every: 500
 cpu: true

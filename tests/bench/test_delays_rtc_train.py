@@ -14,7 +14,7 @@ def test_rtc_train_methods_run_on_their_checkpoints(tmp_path):
     for name, variant in (("rtc_train", "rtc_train"), ("vlash_rtc_train", "offsets_rtc_train")):
         m = delays.METHODS[name]
         assert (m.mode, m.variant) == (name, variant)
-        assert m.max_execution_horizon(3) == delays.HORIZON - 3
+        assert m.max_execution_horizon(3, delays.HORIZON) == delays.HORIZON - 3
         row = delays.evaluate_point("goalie", name, 2, 2, 4, policies)
         assert row["method"] == name and 0.0 <= row["success_rate"] <= 1.0
         policy, meta = policies.get("goalie", m, delays.Setting())

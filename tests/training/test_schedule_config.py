@@ -87,9 +87,9 @@ def test_shipped_flow_mixer_configs_parse_and_match_the_bench_configs(task, vari
 def test_flow_mixer_schedule_is_warmup_then_cosine_to_zero():
     from vlash.bench import delays_train
 
-    o = delays_train.train_config("goalie", "plain").optimizer  # 2000 steps, warmup 100
-    assert schedule.lr_at(0, o) == pytest.approx(1e-3 / 101)
-    assert schedule.lr_at(99, o) == pytest.approx(1e-3 * 100 / 101)
-    assert schedule.lr_at(100, o) == pytest.approx(1e-3)
-    assert schedule.lr_at(1050, o) == pytest.approx(1e-3 * 0.5)
-    assert schedule.lr_at(2000, o) == pytest.approx(0.0, abs=1e-12)
+    o = delays_train.train_config("goalie", "plain").optimizer  # 4000 steps, warmup 200
+    assert schedule.lr_at(0, o) == pytest.approx(1e-3 / 201)
+    assert schedule.lr_at(199, o) == pytest.approx(1e-3 * 200 / 201)
+    assert schedule.lr_at(200, o) == pytest.approx(1e-3)
+    assert schedule.lr_at(2100, o) == pytest.approx(1e-3 * 0.5)
+    assert schedule.lr_at(4000, o) == pytest.approx(0.0, abs=1e-12)

@@ -57,10 +57,11 @@ import time
 from collections.abc import Mapping
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, Literal
+from typing import Any
 
 import numpy as np
 
+from vlash.bench import methods as _methods
 from vlash.bench.delays_train import (
     ACTION_KINDS,
     OBSERVATIONS,
@@ -69,15 +70,13 @@ from vlash.bench.delays_train import (
     ObservationKind,
     Suite,
 )
-from vlash.core.rtc import RTCMask
+from vlash.bench.methods import Method
 from vlash.report import machine, write_json
-from vlash.runtime.modes import RTC_TIMING_MODES, ModeName
+from vlash.runtime.modes import ModeName
 from vlash.sim import sweep_report as _report
 from vlash.sim.sweep_report import ci95, task_means
 
 __all__ = ["Setting", "ci95", "grid", "lookup", "main", "plot", "summary", "task_means"]
-
-Estimator = Literal["analytic", "simulator"]
 
 HORIZON = 8
 DELAYS = (0, 1, 2, 3, 4)
@@ -85,66 +84,21 @@ HORIZONS = (1, 2, 3, 4, 5, 6, 7)
 HORIZON_PANEL_DELAY = 1
 
 
-@dataclass(frozen=True)
-class Method:
-    mode: ModeName
-    """engine mode"""
-    variant: str
-    """checkpoint variant (vlash.bench.delays_train.VARIANTS)"""
-    rtc_method: str = "guided"
-    """how the policy uses RTC guidance (rtc mode only): guided | bid"""
-    rtc_mask: RTCMask = "soft"
-    """RTC's prefix weights (rtc mode only): soft (PI's ramp) | hard (1 on the prefix only)"""
-    estimator: Estimator = "analytic"
-    """VLASH's roll-forward (vlash and vlash_rtc_train modes): analytic (the action space's rules) |
-    simulator (a copy of the task stepped through the pending actions, its own noise)"""
-
-    @property
-    def label(self) -> str:
-        """The results rows' `variant`: rtc_soft / rtc_hard / bid, vlash_analytic /
-        vlash_simulator; the engine mode otherwise."""
-        if self.mode == "rtc":
-            return "bid" if self.rtc_method == "bid" else f"rtc_{self.rtc_mask}"
-        if self.mode == "vlash":
-            return f"vlash_{self.estimator}"
-        if self.mode == "vlash_rtc_train" and self.estimator != "analytic":
-            return f"vlash_rtc_train_{self.estimator}"
-        return self.mode
-
-    def max_execution_horizon(self, delay: int, horizon: int = HORIZON) -> int:
-        """Largest K this method can run at delay Δ: naive/rtc execute indices Δ..Δ+K-1."""
-        return horizon - delay if self.mode in RTC_TIMING_MODES else horizon
-
-
-METHODS: dict[str, Method] = {
-    "sync": Method("sync", "plain"),
-    "naive": Method("naive", "plain"),
-    "rtc": Method("rtc", "plain", "guided"),
-    "bid": Method("rtc", "plain", "bid"),
-    "vlash": Method("vlash", "offsets"),
-    "vlash_no_offsets": Method("vlash", "plain"),
-    "rtc_hard": Method("rtc", "plain", "guided", rtc_mask="hard"),
-    "vlash_simulator": Method("vlash", "offsets", estimator="simulator"),
-    "rtc_train": Method("rtc_train", "rtc_train"),
-    "vlash_rtc_train": Method("vlash_rtc_train", "offsets_rtc_train"),
-    # the simulator roll-forward for the ablation and the combination: on the dynamics suite
-    # the analytic sum of delta commands is not where a servo with inertia ends up
-    "vlash_simulator_no_offsets": Method("vlash", "plain", estimator="simulator"),
-    "vlash_rtc_train_simulator": Method(
-        "vlash_rtc_train", "offsets_rtc_train", estimator="simulator"
-    ),
-}
-
+SWEEP_METHODS: tuple[str, ...] = tuple(
+    n for n, m in _methods.METHODS.items() if m.estimator != "lag"
+)
+"""Every method of the registry (`vlash.bench.methods`) this sweep can run (the servo-lag
+roll-forward belongs to the manipulation suite)."""
+METHODS: dict[str, Method] = {n: _methods.METHODS[n] for n in SWEEP_METHODS}
 
 DEFAULT_METHODS = ("sync", "naive", "rtc", "rtc_hard", "bid", "vlash", "vlash_no_offsets")
 """What a plain run sweeps (the shipped checkpoints cover them); `--all` runs every METHODS
 entry."""
+CORRECTOR_METHODS = tuple(n for n, m in METHODS.items() if m.corrector)
 
 
 def method(name: str) -> Method:
-    if name not in METHODS:
-        raise ValueError(f"unknown method {name!r}; valid methods: {list(METHODS)}")
-    return METHODS[name]
+    return _methods.method(name, SWEEP_METHODS)
 
 
 @dataclass(frozen=True)
@@ -202,7 +156,7 @@ def grid(
         extra = s_sweep(delays) if rtc_s_sweep and m.mode in S_SWEEP_MODES else []
         for d, k in wanted + extra:
             d = 0 if m.mode == "sync" else d
-            kmax = m.max_execution_horizon(d)
+            kmax = m.max_execution_horizon(d, HORIZON)
             if not 1 <= k <= kmax:
                 raise ValueError(
                     f"method {name} cannot run K={k} at Δ={d} with H={HORIZON}: "
@@ -253,7 +207,11 @@ class PolicyCache:
         """(task, variant, setting) -> the directory it was loaded from."""
 
     def train_command(
-        self, task: str | list[str], variant: str | list[str], setting: Setting
+        self,
+        task: str | list[str],
+        variant: str | list[str],
+        setting: Setting,
+        correctors: list[str] = (),  # type: ignore[assignment]
     ) -> str:
         """The call that makes the missing checkpoint(s): `vlash.bench.delays_train`
         (symbolic observations) or `vlash.bench.image_train` (image observations); both
@@ -271,7 +229,17 @@ class PolicyCache:
             cmd += f" --action-kind {setting.action_kind}"
         if self.action_noise[setting.suite]:
             cmd += f" --action-noise {self.action_noise[setting.suite]}"
+        if correctors:
+            cmd += " --correctors " + " ".join(correctors)
         return cmd
+
+    def checkpoint_id(self, task: str, variant: str, setting: Setting = Setting()) -> str:
+        """The checkpoint's directory relative to its root: `[<root name>/]<suite>/<name>`,
+        with the root's name when the root is a training seed's (no machine paths)."""
+        path = self.find(task, variant, setting)
+        root = next(r for r in self.roots if path.is_relative_to(r))
+        rel = path.relative_to(root).as_posix()
+        return rel if root == SHIPPED_CHECKPOINTS else f"{root.name}/{rel}"
 
     def find(self, task: str, variant: str, setting: Setting = Setting()) -> Path:
         """The checkpoint directory of (task, variant, setting); FileNotFoundError naming
@@ -297,6 +265,32 @@ class PolicyCache:
                 + self.train_command(task, variant, setting)
             )
         return path
+
+    def find_corrector(self, task: str, m: Method, setting: Setting = Setting()) -> Path:
+        """The A2C2 head of method `m` on its base checkpoint; FileNotFoundError naming the
+        command that trains it."""
+        from vlash.bench.delays_train import corrector_dir
+        from vlash.policies import a2c2
+
+        path = corrector_dir(self.find(task, m.variant, setting), m.mode)
+        if not a2c2.is_corrector(path):
+            name = next(n for n, x in METHODS.items() if x == m)
+            raise FileNotFoundError(
+                f"no A2C2 head {path}; train it with: "
+                + self.train_command(task, m.variant, setting, [name])
+            )
+        return path
+
+    def corrector(self, task: str, m: Method, setting: Setting = Setting()) -> Any:
+        """The loaded A2C2 head of `m` (None for a method without one), cached."""
+        if not m.corrector:
+            return None
+        from vlash.policies import a2c2
+
+        key = ("a2c2", setting, task, m.variant, m.mode)
+        if key not in self._cache:
+            self._cache[key] = a2c2.load(self.find_corrector(task, m, setting))
+        return self._cache[key]
 
     def unsupported(self, task: str, m: Method, setting: Setting = Setting()) -> str | None:
         """Why the checkpoint's policy type cannot run `m` (e.g. BID or the hard mask on
@@ -392,6 +386,10 @@ def _task_config(task_name: str, setting: Setting, policy: Any) -> Any:
     return _image_obs.task_config(task_name, image_size=size)
 
 
+def _ms(seconds: list[float], q: float) -> float | None:
+    return float(np.percentile(seconds, q) * 1e3) if seconds else None
+
+
 def _finite(v: float) -> float | None:
     return None if math.isnan(v) else v
 
@@ -435,10 +433,12 @@ def evaluate_point(
         action_noise=policies.action_noise[setting.suite],
         config=_task_config(task_name, setting, policy),
     )
-    rolls = m.mode.startswith("vlash")
-    offsets = meta.trained_offsets if rolls and m.variant != "plain" else None
+    offsets = meta.trained_offsets if m.rolls_forward and m.variant != "plain" else None
     estimator = _estimator(m, task, seed)
     extra: dict[str, Any] = {} if estimator is None else {"estimator": estimator}
+    corrector = policies.corrector(task_name, m, setting)
+    if corrector is not None:
+        extra["corrector"] = corrector
     start, cpu = time.perf_counter(), time.process_time()
     success, tl = run_engine(
         task,
@@ -453,6 +453,8 @@ def evaluate_point(
     wall, cpu = time.perf_counter() - start, time.process_time() - cpu
     p = float(success.mean())
     jump, within = (_finite(v) for v in tl.boundary_discontinuity())
+    training = meta.training
+    head = None if corrector is None else corrector.meta.training
     return {
         "task": task_name,
         "method": name,
@@ -462,6 +464,18 @@ def evaluate_point(
         "delay": delay,
         "horizon": k,
         "s": k if m.mode in S_SWEEP_MODES else None,
+        "chunk": int(policy.horizon),
+        "latency_model": "fixed",
+        "env_seed": seed,
+        "policy_seed": seed + 1,
+        "training_seed": None if training is None else training.seed,
+        "train_steps": None if training is None else training.steps,
+        "train_wall_s": None if training is None else training.wall_s,
+        "corrector_steps": None if head is None else head["steps"],
+        "corrector_train_wall_s": None if head is None else head["wall_s"],
+        "checkpoint_id": policies.checkpoint_id(task_name, m.variant, setting),
+        "corrector_ms_p50": _ms(tl.corrector_s, 50),
+        "corrector_ms_p99": _ms(tl.corrector_s, 99),
         "success_rate": p,
         "ci95": ci95(p, n),
         "n": n,
@@ -477,28 +491,40 @@ def evaluate_point(
     }
 
 
-_WORKER_POLICIES: PolicyCache | None = None
+_WORKER_POLICIES: list[PolicyCache] = []
+
+
+def policy_caches(
+    checkpoints: list[str] | None,
+    disturbance: float | None = None,
+    action_noise: float | Mapping[str, float] = 0.0,
+) -> list[PolicyCache]:
+    """One cache per checkpoint set (a training seed's root); none given: the default one."""
+    roots: list[str | None] = list(checkpoints) if checkpoints else [None]
+    return [PolicyCache(r, disturbance, action_noise) for r in roots]
 
 
 def _init_worker(
-    checkpoints: str, disturbance: float, action_noise: float | Mapping[str, float] = 0.0
+    checkpoints: list[str] | None,
+    disturbance: float,
+    action_noise: float | Mapping[str, float] = 0.0,
 ) -> None:
-    """Per process: one torch thread, one policy cache."""
+    """Per process: one torch thread, one policy cache per checkpoint set."""
     import torch
 
     global _WORKER_POLICIES
     torch.set_num_threads(1)
-    _WORKER_POLICIES = PolicyCache(checkpoints, disturbance, action_noise)
+    _WORKER_POLICIES = policy_caches(checkpoints, disturbance, action_noise)
 
 
-Item = tuple[Setting, str, str, int, int]
-"""(setting, task, method, Δ, K): one point of the sweep."""
+Item = tuple[Setting, str, str, int, int, int]
+"""(setting, task, method, Δ, K, checkpoint set): one point of the sweep with one set."""
 
 
 def _point(item: Item, n: int, seed: int) -> dict[str, Any]:
-    setting, task, name, d, k = item
-    assert _WORKER_POLICIES is not None
-    return evaluate_point(task, name, d, k, n, _WORKER_POLICIES, seed, setting)
+    setting, task, name, d, k, i = item
+    row = evaluate_point(task, name, d, k, n, _WORKER_POLICIES[i], seed, setting)
+    return {**row, "checkpoint_set": i}
 
 
 def lookup(
@@ -576,6 +602,13 @@ def summary(results: list[dict], cfg, setting: Setting | None = None) -> dict[st
     return out
 
 
+def _pooled_ms(rows: list[dict], key: str) -> float | None:
+    """The median of a per-point corrector timing over the points that ran a head (batched
+    over the point's envs: `python -m vlash.bench.corrector_cost` measures batch 1)."""
+    vals = [r[key] for r in rows if r.get(key) is not None]
+    return float(np.median(vals)) if vals else None
+
+
 def parse_action_noise(items: list[str]) -> dict[str, float]:
     """`--action-noise` values -> suite -> noise: a bare number sets every suite, SUITE=X
     one suite (later items win). ValueError names the valid form."""
@@ -612,7 +645,12 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--quick", action="store_true", help="64 rollouts per point, K in 2,4,7")
     p.add_argument("--n", type=int, default=None, help="rollouts per point (default 1024)")
     p.add_argument("--tasks", nargs="*", default=None, help=f"default: {sorted(_tasks.TASKS)}")
-    p.add_argument("--methods", nargs="*", default=None, help=f"default: {list(DEFAULT_METHODS)}")
+    p.add_argument(
+        "--methods",
+        nargs="*",
+        default=None,
+        help=f"default: {' '.join(DEFAULT_METHODS)}. Valid: {_methods.describe(SWEEP_METHODS)}",
+    )
     p.add_argument("--delays", nargs="*", type=int, default=list(DELAYS))
     p.add_argument("--horizons", nargs="*", type=int, default=None)
     p.add_argument("--horizon-delay", type=int, default=HORIZON_PANEL_DELAY)
@@ -648,9 +686,11 @@ def main(argv: list[str] | None = None) -> int:
     )
     p.add_argument(
         "--checkpoints",
+        nargs="*",
         default=None,
-        help=f"checkpoint directory (default: {DEFAULT_OUT} where it has a checkpoint, "
-        "else the shipped ones)",
+        help=f"checkpoint directories, one per training seed: every point runs with each and "
+        f"the rows pool them (default: {DEFAULT_OUT} where it has a checkpoint, else the "
+        "shipped ones)",
     )
     p.add_argument(
         "--disturbance",
@@ -692,7 +732,8 @@ def main(argv: list[str] | None = None) -> int:
         if cfg.disturbance < 0 or min(cfg.action_noise.values()) < 0:
             raise ValueError("--disturbance and --action-noise must be >= 0")
         points = grid(methods, cfg.delays, cfg.horizons, cfg.horizon_delay, cfg.rtc_s_sweep)
-        policies = PolicyCache(cfg.checkpoints, cfg.disturbance, cfg.action_noise)
+        caches = policy_caches(cfg.checkpoints, cfg.disturbance, cfg.action_noise)
+        policies = caches[0]
         skipped: dict[tuple[str, str], str] = {}
         """(setting tag, method) -> why it cannot run there (left out, and said)."""
         for st in settings:
@@ -704,31 +745,44 @@ def main(argv: list[str] | None = None) -> int:
                     )
         # fail before running anything if a checkpoint is missing (all of them, with the
         # commands that train them) or recorded with other demo settings
-        missing: dict[Setting, list[tuple[str, str]]] = {}
-        for st in settings:
-            wanted_variants = [
-                method(name).variant for name in methods if (st.tag, name) not in skipped
-            ]
-            for t in tasks:
-                for v in dict.fromkeys(wanted_variants):
-                    try:
-                        policies.find(t, v, st)
-                    except FileNotFoundError:
-                        missing.setdefault(st, []).append((t, v))
-        if missing:
-            commands = [
-                policies.train_command(
-                    list(dict.fromkeys(t for t, _ in pairs)),
-                    list(dict.fromkeys(v for _, v in pairs)),
-                    st,
-                )
-                for st, pairs in missing.items()
-            ]
-            count = sum(len(pairs) for pairs in missing.values())
-            roots = " or ".join(map(str, policies.roots))
+        commands, count = [], 0
+        for cache in caches:
+            for st in settings:
+                bases: dict[tuple[str, str], None] = {}
+                heads: dict[tuple[str, str], None] = {}
+                for t in tasks:
+                    for name in methods:
+                        m = method(name)
+                        if (st.tag, name) in skipped:
+                            continue
+                        try:
+                            cache.find(t, m.variant, st)
+                        except FileNotFoundError:
+                            bases[(t, m.variant)] = None
+                        else:
+                            if m.corrector:
+                                try:
+                                    cache.find_corrector(t, m, st)
+                                except FileNotFoundError:
+                                    heads[(t, name)] = None
+                        if m.corrector and (t, m.variant) in bases:
+                            heads[(t, name)] = None
+                if bases or heads:
+                    count += len(bases) + len(heads)
+                    pairs = [*bases, *heads]
+                    commands.append(
+                        cache.train_command(
+                            list(dict.fromkeys(t for t, _ in pairs)),
+                            list(dict.fromkeys(v for _, v in bases)) or ["plain"],
+                            st,
+                            list(dict.fromkeys(n for _, n in heads)),
+                        )
+                    )
+        if commands:
+            roots = " / ".join(" or ".join(map(str, c.roots)) for c in caches)
             raise FileNotFoundError(
-                f"{count} checkpoint(s) missing under {roots}; train them with (checkpoints "
-                "already there are reused):\n  " + "\n  ".join(commands)
+                f"{count} checkpoint(s) missing under {roots} (A2C2 heads counted); train them with "
+                "(checkpoints already there are reused):\n  " + "\n  ".join(commands)
             )
         for st in settings:
             for t in tasks:
@@ -739,7 +793,8 @@ def main(argv: list[str] | None = None) -> int:
                     if why is not None:
                         skipped[(st.tag, name)] = why
                     else:
-                        policies.get(t, method(name), st)
+                        for cache in caches:
+                            cache.get(t, method(name), st)
     except (ValueError, FileNotFoundError) as e:
         p.error(str(e))
     for (tag, name), why in skipped.items():
@@ -753,7 +808,12 @@ def main(argv: list[str] | None = None) -> int:
     out.mkdir(parents=True, exist_ok=True)
     partial = out / "delays.partial.jsonl"
     results: list[dict] = []
-    wanted = {(st.tag, name, d, k) for st in settings for name, d, k in points}
+    wanted = {
+        (st.tag, name, d, k, i)
+        for st in settings
+        for name, d, k in points
+        for i in range(len(caches))
+    }
 
     def point_key(r: dict) -> tuple:
         st = Setting(
@@ -761,7 +821,7 @@ def main(argv: list[str] | None = None) -> int:
             r.get("action_kind", "delta"),
             r.get("observation", "symbolic"),
         )
-        return (st.tag, r["method"], r["delay"], r["horizon"])
+        return (st.tag, r["method"], r["delay"], r["horizon"], r.get("checkpoint_set", 0))
 
     if cfg.resume and partial.is_file():
         for line in partial.read_text().splitlines():
@@ -777,11 +837,12 @@ def main(argv: list[str] | None = None) -> int:
         partial.unlink()
     done = {(point_key(r), r["task"]) for r in results}
     items: list[Item] = [
-        (st, t, name, d, k)
+        (st, t, name, d, k, i)
         for st in settings
         for t in tasks
         for name, d, k in points
-        if ((st.tag, name, d, k), t) not in done and (st.tag, name) not in skipped
+        for i in range(len(caches))
+        if ((st.tag, name, d, k, i), t) not in done and (st.tag, name) not in skipped
     ]
     resumed = len(results)
     fresh: list[dict] = []
@@ -801,8 +862,8 @@ def main(argv: list[str] | None = None) -> int:
     if cfg.jobs <= 1:
         _init_worker(cfg.checkpoints, cfg.disturbance, cfg.action_noise)
         for item in items:
-            st, t, name, d, k = item
-            bar.set_postfix_str(f"{st.tag} {t} {name} Δ={d} K={k}")
+            st, t, name, d, k, i = item
+            bar.set_postfix_str(f"{st.tag} {t} {name} Δ={d} K={k} set {i}")
             record(_point(item, cfg.n, cfg.seed))
             bar.update()
     else:
@@ -823,6 +884,8 @@ def main(argv: list[str] | None = None) -> int:
     bar.close()
     log.close()
     wall = time.perf_counter() - start
+    per_set = results
+    results = _report.pool_seeds(per_set)
     means = task_means(results)
     everything = results + means
     env_steps = sum(r["env_steps"] for r in fresh)
@@ -881,21 +944,25 @@ def main(argv: list[str] | None = None) -> int:
             "suites": cfg.suites,
             "action_kinds": cfg.action_kinds,
             "observations": cfg.observations,
+            "checkpoint_sets": len(caches),
             "checkpoints": {
-                f"{st.tag}/{t}/{m}": policies.get(t, method(m), st)[1].to_dict()["training"]
+                f"{st.tag}/{t}/{m}": [
+                    c.get(t, method(m), st)[1].to_dict()["training"] for c in caches
+                ]
                 for st in settings
                 for t in tasks
-                for m in ("naive", "vlash")
-                if m in methods and (st.tag, m) not in skipped
+                for m in methods
+                if (st.tag, m) not in skipped
             },
             "skipped": {f"{tag}/{name}": why for (tag, name), why in skipped.items()},
             "checkpoint_dirs": {
-                f"{st.tag}/{t}/{v}": str(path) for (t, v, st), path in policies.paths.items()
+                f"{st.tag}/{t}/{v}": [c.checkpoint_id(t, v, st) for c in caches]
+                for (t, v, st) in policies.paths
             },
         },
-        "methods": {
-            k: {**v.__dict__, "label": v.label} for k, v in METHODS.items() if k in methods
-        },
+        "methods": {k: v.to_dict() for k, v in METHODS.items() if k in methods},
+        "corrector_ms_p50": _pooled_ms(per_set, "corrector_ms_p50"),
+        "corrector_ms_p99": _pooled_ms(per_set, "corrector_ms_p99"),
         "machine": machine(),
         "throughput": throughput,
         "targets": targets if len(settings) > 1 else targets[settings[0].tag],

@@ -19,6 +19,10 @@ every tick, at disturbance `--disturbance`, default `DISTURBANCE`), in two varia
     offsets_rtc_train  both at once: state s_t+d, the same chunk a_t.. with its first d
                        actions clean, d ~ U{0..4} (method vlash_rtc_train)
 
+A2C2 correction heads (`--correctors`, method names of `vlash.bench.methods` with a head:
+a2c2, vlash_a2c2, rtc_train_a2c2) are trained on their method's base checkpoint for its mode
+(`vlash.training.a2c2`, the base frozen) into `corrector_dir`: `<checkpoint dir>-a2c2-<mode>`.
+
 Each checkpoint is a training output dir `<out>/<task>-<action kind>-<variant>/` for the
 kinematic suite on symbolic observations (the shipped layout), `<out>/<suite>/...` for
 another suite, `<out>/<suite>-image/...` for image observations (`checkpoint_dir`);
@@ -62,11 +66,16 @@ VARIANTS = {"plain": 0, "offsets": 4, "rtc_train": 0, "offsets_rtc_train": 4}
 RTC_TRAIN_DELAY = {"rtc_train": 4, "offsets_rtc_train": 4}
 """variant -> rtc_train.max_delay (absent: 0, off); offsets_rtc_train's state offset is the
 prefix length (rtc_train.state_offset_from_prefix)."""
-DEFAULT_STEPS = {"plain": 2000, "offsets": 8000, "rtc_train": 4000, "offsets_rtc_train": 8000}
-"""Offset augmentation spreads the data over 5 offsets: it gets more steps. rtc_train sees
-plain's (state, chunk) pairs, but conditioned five ways and with the loss on H - d of the H
-tokens (3/4 on average): twice plain's steps. offsets_rtc_train spreads the data like
-offsets (its prefix is tied to the offset, no further spread): offsets' steps."""
+DEFAULT_STEPS = dict.fromkeys(VARIANTS, 4000)
+"""Every variant trains for the same steps: a comparison between methods is only fair when
+no checkpoint had more optimization (the shipped kinematic checkpoints predate this and say
+so: plain 2,000, offsets 8,000 steps)."""
+SHIPPED_STEPS = {"plain": 2000, "offsets": 8000}
+"""The steps of the shipped kinematic checkpoints (`src/vlash/assets/goalie-delta-*`,
+`assets/delays`), trained before budgets were equalized: `--variants plain --steps 2000`
+and `--variants offsets --steps 8000` reproduce them."""
+CORRECTOR_STEPS = 3000
+"""A2C2 head steps, reported on top of its base checkpoint's."""
 
 Suite = Literal["kinematic", "dynamics"]
 ActionKind = Literal["delta", "absolute"]
@@ -100,6 +109,61 @@ def checkpoint_dir(
     if (suite, observation) != ("kinematic", "symbolic"):
         root = root / (suite if observation == "symbolic" else f"{suite}-image")
     return root / f"{task}-{action_kind}-{variant}"
+
+
+def corrector_dir(checkpoint: str | Path, mode: str) -> Path:
+    """Where the A2C2 head for `mode` on the base `checkpoint` (a `checkpoint_dir`) lives."""
+    c = Path(checkpoint)
+    return c.parent / f"{c.name}-a2c2-{mode}"
+
+
+def train_corrector(
+    task_name: str,
+    method_name: str,
+    out: str | Path = DEFAULT_OUT,
+    *,
+    force: bool = False,
+    steps: int = CORRECTOR_STEPS,
+    seed: int = 0,
+    action_kind: str = "delta",
+    suite: Suite = "kinematic",
+    episodes: int = 1024,
+    max_delay: int = 4,
+) -> Path:
+    """Train (or reuse) the A2C2 head of method `method_name` (its base checkpoint must
+    exist) on `task_name`; returns its directory."""
+    from vlash.bench import methods as _methods
+    from vlash.policies import a2c2 as _a2c2
+    from vlash.training import a2c2 as _a2c2_train
+
+    m = _methods.METHODS.get(method_name)
+    if m is None or not m.corrector:
+        valid = [n for n, x in _methods.METHODS.items() if x.corrector]
+        raise ValueError(f"{method_name!r} has no A2C2 head; valid: {valid}")
+    base = checkpoint_dir(out, task_name, m.variant, action_kind, suite=suite)
+    if not _pretrained.is_checkpoint(base):
+        raise ValueError(
+            f"{method_name} needs its base checkpoint {base}: train --variants {m.variant}"
+        )
+    path = corrector_dir(base, m.mode)
+    if force and path.exists():
+        shutil.rmtree(path)
+    if _a2c2.is_corrector(path):
+        print(f"{path}: cached", flush=True)
+        return path
+    _a2c2_train.train(
+        _a2c2_train.A2C2TrainConfig(
+            base_path=str(base),
+            mode=m.mode,  # type: ignore[arg-type]
+            max_delay=max_delay,
+            output_dir=str(path),
+            episodes=episodes,
+            steps=steps,
+            seed=seed,
+            progress=False,
+        )
+    )
+    return path
 
 
 def checkpoint_disturbance(meta: _pretrained.PolicyMeta) -> float:
@@ -285,7 +349,20 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--variants", nargs="*", default=list(VARIANTS))
     p.add_argument("--out", default=DEFAULT_OUT)
     p.add_argument("--episodes", type=int, default=1024)
-    p.add_argument("--steps", type=int, default=None, help="default: 2000 plain, 8000 offsets")
+    p.add_argument(
+        "--steps",
+        type=int,
+        default=None,
+        help=f"every variant's steps (default {DEFAULT_STEPS['plain']})",
+    )
+    p.add_argument(
+        "--correctors",
+        nargs="*",
+        default=[],
+        help="A2C2 heads to train after the checkpoints: a2c2 vlash_a2c2 rtc_train_a2c2 "
+        "(each needs its base variant)",
+    )
+    p.add_argument("--corrector-steps", type=int, default=CORRECTOR_STEPS)
     p.add_argument("--width", type=int, default=48)
     p.add_argument("--channel-hidden", type=int, default=128)
     p.add_argument("--batch-size", type=int, default=256)
@@ -329,8 +406,31 @@ def main(argv: list[str] | None = None) -> int:
         action_noise=args.action_noise,
         experts=args.experts,
     )
+    for name in args.tasks:
+        for c in args.correctors:
+            try:
+                path = train_corrector(
+                    name,
+                    c,
+                    args.out,
+                    force=args.force,
+                    steps=args.corrector_steps,
+                    seed=args.seed,
+                    action_kind=args.action_kind,
+                    suite=args.suite,
+                    episodes=args.episodes,
+                )
+            except ValueError as e:
+                p.error(str(e))
+            summary[path.name] = _a2c2_meta(path)
     print(json.dumps(summary, indent=2))
     return 0
+
+
+def _a2c2_meta(path: Path) -> dict[str, Any]:
+    from vlash.policies import a2c2 as _a2c2
+
+    return _a2c2.read_meta(path).training
 
 
 if __name__ == "__main__":

@@ -70,6 +70,15 @@ class PolicyConfig:
 
 
 @dataclass
+class CorrectorConfig:
+    path: str = ""
+    """An A2C2 correction head (`vlash train a2c2`) for --policy.path: it runs on the control
+    thread every tick and corrects the chunk's action from the newest observation. Empty:
+    none. Its mode must be --mode's, and the robot's observation must carry the vectors it
+    reads (a2c2.json's obs_keys)."""
+
+
+@dataclass
 class FaultConfig:
     max_frame_reuse: int = 3
     """A missing / stale camera frame is replaced by the last one for this many consecutive
@@ -120,6 +129,7 @@ class RunConfig:
     """The delay estimate: this percentile of the last `latency_window` measured delays."""
     latency_warmup: int = 1
     """Measured inferences left out of the estimate (the first calls include warm-up)."""
+    corrector: CorrectorConfig = field(default_factory=CorrectorConfig)
     faults: FaultConfig = field(default_factory=FaultConfig)
     server: str | None = None
     """HOST:PORT of a `vlash serve`: the policy runs there (--policy.path is then unused);

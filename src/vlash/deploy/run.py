@@ -102,6 +102,25 @@ def remote_source(address: str, metadata: dict[str, Any]) -> PolicySource:
     )
 
 
+def load_corrector(cfg: RunConfig) -> Any:
+    """The A2C2 head of --corrector.path (None without one); ValueError when it was trained
+    for another mode than --mode (its chunks would be aligned differently)."""
+    if not cfg.corrector.path:
+        return None
+    from vlash.policies import a2c2
+
+    head = a2c2.load(cfg.corrector.path)
+    if head.meta.mode != cfg.mode:
+        raise ValueError(
+            f"--corrector.path={cfg.corrector.path} was trained for --mode={head.meta.mode}, "
+            f"not --mode={cfg.mode}: train one for this mode with vlash train a2c2 "
+            f"--mode={cfg.mode}"
+        )
+    if cfg.quantize != 1.0:
+        raise ValueError("--corrector.path runs with --quantize=1 only (it corrects policy steps)")
+    return head
+
+
 def make_worker(cfg: RunConfig, factory: PolicyFactory) -> Worker:
     from vlash.runtime.workers import ProcessWorker, ThreadWorker
 
@@ -233,6 +252,7 @@ def run(cfg: RunConfig, *, t0: float | None = None) -> RunResult:
     log.info(
         "policy %s (%s): %s", source.path, source.policy_type, "remote" if remote else "loading"
     )
+    corrector = load_corrector(cfg)  # a head of another mode is refused before any start
     worker = remote if remote is not None else make_worker(cfg, factory)
     log.info("policy ready after %.2f s", time.perf_counter() - t0)
     if cfg.mode == "rtc" and not worker.spec.supports_rtc:
@@ -261,7 +281,7 @@ def run(cfg: RunConfig, *, t0: float | None = None) -> RunResult:
                 source.trained_offsets,
             )
             engine_cfg = dataclasses.replace(engine_cfg, initial_delay_steps=delay)
-            engine = Engine(robot, worker, engine_cfg, WallClock(fps))
+            engine = Engine(robot, worker, engine_cfg, WallClock(fps), corrector=corrector)
             log.info(
                 "running %s at %g Hz, K=%d%s%s",
                 cfg.mode,

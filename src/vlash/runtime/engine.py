@@ -5,7 +5,8 @@ Each tick, in this order:
   2. read the observation and validate the robot state,
   3. take finished inferences from the worker, validate and place their chunks,
   4. start the next inference if the mode says so (conditioned as the mode says),
-  5. execute the action the placed chunks assign to this tick, or hold / stop if none.
+  5. execute the action the placed chunks assign to this tick (through the per-tick
+     corrector when one is given: A2C2), or hold / stop if none.
 
 A chunk is never executed past its end or past a planned hand-over; a tick without an
 action is a stall, recorded with its reason.
@@ -29,6 +30,7 @@ from vlash.core.quantize import dequantize, num_macro_actions, quantize
 from vlash.core.rollforward import ActionRollForward, StateEstimator
 from vlash.runtime.errors import (
     ChunkError,
+    CorrectorError,
     InferenceError,
     InferenceTimeoutError,
     ObservationError,
@@ -36,6 +38,8 @@ from vlash.runtime.errors import (
 )
 from vlash.runtime.interfaces import (
     Clock,
+    CorrectionInput,
+    Corrector,
     Episodic,
     Eventful,
     InferenceRequest,
@@ -129,6 +133,8 @@ class _InFlight:
     record: InferenceRecord
     captured_s: float = 0.0
     """perf_counter() when the observation it was started from was returned."""
+    observation: dict | None = None
+    """The observation handed to the policy (kept for a corrector only)."""
 
 
 @dataclass
@@ -153,6 +159,8 @@ class _Run:
     failures: int = 0
     """Consecutive inferences that raised (reset by a successful one)."""
     monitor: RollForwardMonitor | None = None
+    chunk_observations: dict[int, dict] = field(default_factory=dict)
+    """With a corrector: placed chunk id -> the observation it was planned from."""
 
 
 class Engine:
@@ -167,10 +175,13 @@ class Engine:
         estimator: StateEstimator | None = None,
         *,
         owns_worker: bool = True,
+        corrector: Corrector | None = None,
     ):
         """owns_worker: `run` closes the worker when it ends. False: the caller reuses the
         worker across runs (and closes it); `run` then waits for its in-flight inference so
-        the next run starts on an idle worker."""
+        the next run starts on an idle worker. corrector: runs every tick a chunk covers and
+        replaces the base action (A2C2, `vlash.policies.a2c2`); its time is recorded per tick
+        (`Timeline.corrector_s`)."""
         self.robot = robot
         self.worker = worker
         self.owns_worker = owns_worker
@@ -222,6 +233,12 @@ class Engine:
                 f"K={config.execution_horizon}, Δ={self.sim_delay}, H={self.horizon}"
             )
         self.estimator = estimator or ActionRollForward(space)
+        if corrector is not None and config.quantization != 1.0:
+            raise ValueError(
+                "a per-tick corrector corrects the policy's own actions: it cannot run with "
+                f"quantization {config.quantization} (macro-actions); use quantization 1"
+            )
+        self.corrector = corrector
 
     # ---------------------------------------------------------------------------------
     def _delay_estimate(self, measured: deque[int]) -> tuple[int, int | None, str | None]:
@@ -347,7 +364,7 @@ class Engine:
                 self._land(run, tick)
                 self._check_timeout(run)
                 self._maybe_start(run, tick, t_now, state, obs)
-                if not self._act(run, tick, t_now, state):
+                if not self._act(run, tick, t_now, state, obs):
                     break
                 if isinstance(self.robot, Episodic) and np.all(self.robot.done()):
                     break
@@ -416,6 +433,12 @@ class Engine:
                 continue
             start, end = self.mode.place(flight.tick, tick, flight.handover_tick)
             run.schedule.place(PlacedChunk(flight.request_id, chunk, start, end), tick)
+            if flight.observation is not None:
+                live = {c.chunk_id for c in run.schedule.chunks}
+                run.chunk_observations = {
+                    k: v for k, v in run.chunk_observations.items() if k in live
+                }
+                run.chunk_observations[flight.request_id] = flight.observation
             rec.status = "ok"
             if self.clock.real_time:
                 run.awaiting_first[flight.request_id] = (rec, res.finished_s)
@@ -471,20 +494,52 @@ class Engine:
             run.monitor.expect(run.next_id, tick, cond.pending, cond.state, state)
         rec.capture_s = run.timeline.capture_s[-1] if run.timeline.capture_s else None
         run.in_flight = _InFlight(
-            run.next_id, tick, time.perf_counter(), cond.handover_tick, rec, run.captured_s
+            run.next_id,
+            tick,
+            time.perf_counter(),
+            cond.handover_tick,
+            rec,
+            run.captured_s,
+            policy_obs if self.corrector is not None else None,
         )
         self.worker.submit(InferenceRequest(run.next_id, tick, policy_obs, cond.rtc))
         run.next_id += 1
         run.last_start = tick
         self._land(run, tick)  # Δ = 0 lands in the same tick
 
-    def _act(self, run: _Run, tick: int, t_now: float, state: np.ndarray) -> bool:
+    def _correct(self, run: _Run, chunk: PlacedChunk, index: int, obs: dict) -> np.ndarray:
+        """The corrector's action for this tick, timed; a non-finite row executes the base
+        action (counted), a wrong shape or an exception stops the run (CorrectorError)."""
+        assert self.corrector is not None
+        base = chunk.actions[:, index]
+        inp = CorrectionInput(obs, chunk.actions, index, run.chunk_observations[chunk.chunk_id])
+        t0 = time.perf_counter()
+        try:
+            out = self.corrector.correct(inp)
+        except Exception as e:
+            raise CorrectorError(f"the corrector raised at chunk index {index}: {e!r}") from e
+        run.timeline.corrector_s.append(time.perf_counter() - t0)
+        out = np.asarray(out, dtype=np.float64)
+        if out.shape != base.shape:
+            raise CorrectorError(
+                f"the corrector returned an action of shape {out.shape}, expected {base.shape}"
+            )
+        bad = ~np.isfinite(out).all(axis=-1)
+        if bad.any():
+            run.timeline.corrections_rejected += int(bad.sum())
+            out = np.where(bad[:, None], base, out)
+        return out
+
+    def _act(self, run: _Run, tick: int, t_now: float, state: np.ndarray, obs: dict) -> bool:
         """Execute this tick's action or stall; False when the run must stop."""
         tl = run.timeline
         hit = run.schedule.action_at(tick)
         if hit is not None:
             chunk, index = hit
-            action = chunk.actions[:, index]
+            if self.corrector is None:
+                action = chunk.actions[:, index]
+            else:
+                action = self._correct(run, chunk, index, obs)
             run.executed_any = True
             landed = run.awaiting_first.pop(chunk.chunk_id, None)
             if landed is not None:

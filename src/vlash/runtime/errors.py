@@ -23,3 +23,7 @@ class InferenceTimeoutError(RuntimeFault):
 
 class WorkerDiedError(RuntimeFault):
     """The inference worker process exited while the engine still needed it."""
+
+
+class CorrectorError(RuntimeFault):
+    """A per-tick corrector returned an action of the wrong shape, or raised."""

@@ -8,6 +8,8 @@ implementing the protocol:
     Robot         batched get_observation() / send_action(); optionally done(), inject_event()
     Worker        where inference runs: submit(request), poll(tick) -> results, close()
     Clock         when ticks happen: wait_tick(tick) -> seconds since start
+    Corrector     optional, on the control thread every tick: the base chunk's action for
+                  this tick -> the action executed (A2C2's residual head)
 
 Policies, robots and workers live elsewhere (`vlash.policies`, `vlash.sim`,
 `vlash.runtime.adapters`, `vlash.runtime.workers`); everything here is pure numpy.
@@ -219,6 +221,38 @@ class Worker(Protocol):
         ...
 
     def close(self) -> None: ...
+
+
+# ---- corrector ------------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class CorrectionInput:
+    """What a per-tick corrector sees (A2C2, Sendai et al. 2025): the newest observation,
+    the base chunk that owns this tick and the index of this tick's action in it, and the
+    observation that chunk was planned from (the policy's conditioning: its input features)."""
+
+    observation: Observation
+    """This tick's batched observation (``observation.state`` [B, S], ...)."""
+    chunk: np.ndarray
+    """[B, H, A] the base chunk that owns this tick."""
+    index: int
+    """Index of this tick's base action in `chunk` (the engine executes chunk[:, index])."""
+    chunk_observation: Observation
+    """The observation handed to the policy for `chunk` (state as the mode conditioned it)."""
+
+    @property
+    def base_action(self) -> np.ndarray:
+        return np.asarray(self.chunk)[:, self.index]
+
+
+@runtime_checkable
+class Corrector(Protocol):
+    """Runs on the control thread at every tick a chunk covers, so its cost is on the tick
+    budget; returns the action [B, A] to execute instead of the base action. The engine
+    validates it: a wrong shape is an error, a non-finite row executes the base action."""
+
+    def correct(self, inp: CorrectionInput) -> np.ndarray: ...
 
 
 # ---- clock ----------------------------------------------------------------------------

@@ -135,6 +135,10 @@ class Timeline:
     """The state dims the monitor judges (those the roll-forward predicts)."""
     rollforward_warning: str | None = None
     """Set when the monitor found the roll-forward off (first occurrence)."""
+    corrector_s: list[float] = field(default_factory=list)
+    """Seconds the per-tick corrector took, one per corrected tick (A2C2)."""
+    corrections_rejected: int = 0
+    """Env-ticks where the corrector's action was not finite (the base action ran)."""
 
     def record_tick(
         self,
@@ -280,8 +284,15 @@ class Timeline:
             "rollforward_rel_error": None if rel is None else [float(v) for v in rel],
             "rollforward_rel_error_max": max(judged) if judged else None,
             "rollforward_warning": self.rollforward_warning,
+            "corrector_ms_p50": _percentile_ms(self.corrector_s, 50),
+            "corrector_ms_p99": _percentile_ms(self.corrector_s, 99),
+            "corrections_rejected": self.corrections_rejected,
             "stopped": self.stopped,
         }
+
+
+def _percentile_ms(xs: list[float], q: float) -> float | None:
+    return float(np.percentile(xs, q) * 1e3) if xs else None
 
 
 def _mean(xs) -> float | None:

@@ -19,7 +19,7 @@ import numpy as np
 from vlash.core.rollforward import StateEstimator
 from vlash.runtime.clock import SimClock
 from vlash.runtime.engine import Engine, EngineConfig
-from vlash.runtime.interfaces import ChunkPolicy
+from vlash.runtime.interfaces import ChunkPolicy, Corrector
 from vlash.runtime.modes import ModeName
 from vlash.runtime.timeline import Timeline
 from vlash.runtime.workers import SimulatedDelayWorker
@@ -36,10 +36,12 @@ def run_engine(
     seed: int | None = None,
     trained_offsets: tuple[int, ...] | None = None,
     estimator: StateEstimator | None = None,
+    corrector: Corrector | None = None,
 ) -> tuple[np.ndarray, Timeline]:
     """Reset `task` (with `seed`), run every env to the end under the engine; returns
     (success [B] bool, the engine's timeline). `estimator`: the vlash roll-forward (None:
-    the action space's analytic one; e.g. a simulator copy, `vlash.sim.rollforward`)."""
+    the action space's analytic one; e.g. a simulator copy, `vlash.sim.rollforward`).
+    `corrector`: a per-tick corrector (A2C2) on top of the mode."""
     if mode == "sync" and delay != 0:
         raise ValueError(f"sync runs at delay 0 (the robot waits for inference), got {delay}")
     engine = Engine(
@@ -53,6 +55,7 @@ def run_engine(
         ),
         SimClock(fps=1.0 / task.config.dt),
         estimator=estimator,
+        corrector=corrector,
     )
     # every tick (stalls included) advances the world; episodes end after episode_steps
     timeline = engine.run(task.config.episode_steps + 1, seed=seed)

@@ -29,8 +29,12 @@ STYLES = {
     "vlash_no_offsets": ("tab:cyan", ":"),
     "rtc_hard": ("tab:brown", "-."),
     "vlash_simulator": ("tab:green", "-."),
+    "rtc_train": ("tab:olive", "-"),
+    "a2c2": ("tab:pink", "-"),
+    "vlash_a2c2": ("navy", "-"),
+    "rtc_train_a2c2": ("darkgreen", "--"),
 }
-AXES = ("suite", "action_kind", "observation")
+AXES = ("suite", "action_kind", "observation", "chunk", "latency_model")
 """Row fields that name an axis combination: task means never mix them."""
 METRICS = ("boundary_jump", "within_chunk_step", "jerk_rms")
 """Per-row rollout metrics that task means average (when every row has them)."""
@@ -41,8 +45,65 @@ def ci95(p: float, n: int) -> float:
     return 1.96 * math.sqrt(max(p * (1 - p), 0.0) / n) if n else float("nan")
 
 
-_CARRIED = ("variant", "checkpoint", "s", "disturbance", "action_noise")
+_CARRIED = (
+    "variant",
+    "checkpoint",
+    "s",
+    "disturbance",
+    "action_noise",
+    "training_seeds",
+    "train_steps",
+    "corrector_steps",
+)
 """Fields equal across a mean's tasks (same method and point) that the mean row keeps."""
+
+
+_SUMMED = ("wall_s", "cpu_s", "env_steps", "policy_calls", "train_wall_s", "corrector_train_wall_s")
+_PER_SET = ("training_seed", "checkpoint_id", "train_steps", "corrector_steps")
+
+
+def pool_seeds(rows: list[dict]) -> list[dict]:
+    """Rows of the same point from several checkpoint sets (one per training seed, same env
+    seeds) as one row each: success over every rollout, `per_seed` each set's rate, and a
+    95 % interval over seeds x rollouts: 1.96 x the larger of the standard error across the
+    seeds' rates (which holds both the seed and the rollout spread) and the pooled binomial
+    one (a floor when the seeds happen to agree). `train_steps` stays a number only when
+    every seed's checkpoint had the same steps (else the list, visibly unequal)."""
+    groups: dict[tuple, list[dict]] = {}
+    for r in rows:
+        key = tuple(r.get(a) for a in AXES) + (r["task"], r["method"], r["delay"], r["horizon"])
+        groups.setdefault(key, []).append(r)
+    out = []
+    for rs in groups.values():
+        rs = sorted(rs, key=lambda r: r.get("checkpoint_set", 0))
+        n = sum(r["n"] for r in rs)
+        rates = [r["success_rate"] for r in rs]
+        p = sum(r["success_rate"] * r["n"] for r in rs) / n
+        k = len(rs)
+        between = float(np.std(rates, ddof=1) / math.sqrt(k)) if k > 1 else 0.0
+        row = {key: v for key, v in rs[0].items() if key not in ("checkpoint_set",)}
+        row.update(
+            {
+                "success_rate": p,
+                "ci95": 1.96 * max(between, math.sqrt(max(p * (1 - p), 0.0) / n)),
+                "n": n,
+                "n_seeds": k,
+                "per_seed": rates,
+                "training_seeds": [r.get("training_seed") for r in rs],
+            }
+        )
+        for f in _PER_SET[1:]:
+            vals = [r.get(f) for r in rs]
+            row[f] = vals[0] if f != "checkpoint_id" and len(set(map(str, vals))) == 1 else vals
+        for f in _SUMMED:
+            vals = [r[f] for r in rs if r.get(f) is not None]
+            row[f] = sum(vals) if vals else None
+        for f in (*METRICS, "corrector_ms_p50", "corrector_ms_p99"):
+            present = [float(r[f]) for r in rs if r.get(f) is not None]
+            row[f] = float(np.mean(present)) if present else None
+        row.pop("training_seed", None)
+        out.append(row)
+    return out
 
 
 def task_means(results: list[dict]) -> list[dict]:

@@ -1,4 +1,6 @@
 """`vlash train CONFIG.yaml [--a.b=c ...]`: fine-tune a policy with offsets.
+`vlash train a2c2 [CONFIG.yaml] --base_path=CKPT [--a.b=c ...]`: train A2C2's per-tick
+correction head on a frozen base checkpoint (`vlash.training.a2c2`).
 
 Multi-process: `accelerate launch --num_processes N -m vlash.training.cli CONFIG.yaml`.
 """
@@ -22,6 +24,10 @@ def main(argv: list[str] | None = None) -> int:
     if argv and argv[0] in ("-h", "--help"):
         print(__doc__)
         return 0
+    if argv and argv[0] == "a2c2":
+        from vlash.training import a2c2
+
+        return a2c2.main(argv[1:])
     cfg = parse(argv)
     from vlash.training import trainer
 

@@ -1,0 +1,157 @@
+"""`vlash bench delays` on equal terms: A2C2 methods end to end (tiny checkpoints and heads,
+two training seeds pooled), every method at a point facing the same initial states and noise,
+rows carrying seeds and budgets, and --help naming every valid method."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+
+from vlash.bench import delays, delays_train, methods
+from vlash.sim.tasks.base import ArmTask
+
+TINY = [
+    "--tasks",
+    "goalie",
+    "--episodes",
+    "16",
+    "--steps",
+    "10",
+    "--width",
+    "16",
+    "--channel-hidden",
+    "32",
+    "--batch-size",
+    "32",
+    "--corrector-steps",
+    "20",
+]
+
+
+@pytest.fixture(scope="module")
+def seeds(tmp_path_factory):
+    """Two training seeds' sets: plain, offsets and their A2C2 heads (naive, vlash)."""
+    roots = []
+    for seed in (0, 1):
+        root = tmp_path_factory.mktemp(f"seed{seed}")
+        delays_train.main(
+            [
+                *TINY,
+                "--variants",
+                "plain",
+                "offsets",
+                "--correctors",
+                "a2c2",
+                "vlash_a2c2",
+                "--seed",
+                str(seed),
+                "--out",
+                str(root),
+            ]
+        )
+        roots.append(root)
+    return roots
+
+
+def test_registry_has_a2c2_and_its_combinations():
+    m = methods.METHODS
+    assert (m["a2c2"].mode, m["a2c2"].variant, m["a2c2"].corrector) == ("naive", "plain", True)
+    assert (m["vlash_a2c2"].mode, m["vlash_a2c2"].variant) == ("vlash", "offsets")
+    assert (m["rtc_train_a2c2"].mode, m["rtc_train_a2c2"].variant) == ("rtc_train", "rtc_train")
+    assert m["vlash_a2c2"].label == "vlash_analytic+a2c2"
+    assert set(delays.CORRECTOR_METHODS) == {"a2c2", "vlash_a2c2", "rtc_train_a2c2"}
+    assert "vlash_lag" not in delays.METHODS  # the manipulation suite's servo model only
+
+
+def test_help_lists_every_valid_method(capsys):
+    with pytest.raises(SystemExit):
+        delays.main(["--help"])
+    out = " ".join(capsys.readouterr().out.split())
+    for name in delays.METHODS:
+        assert f"{name}:" in out, name
+
+
+def test_missing_head_names_the_command_that_trains_it(tmp_path, capsys):
+    delays_train.main([*TINY, "--variants", "plain", "--out", str(tmp_path)])
+    with pytest.raises(SystemExit):
+        delays.main(["--tasks", "goalie", "--methods", "a2c2", "--checkpoints", str(tmp_path)])
+    err = capsys.readouterr().err
+    assert "A2C2 head" in err and "--correctors a2c2" in err and "--variants plain" in err
+
+
+def test_every_method_at_a_point_faces_the_same_initial_states_and_noise(seeds, monkeypatch):
+    seen: list[tuple] = []
+    reset = ArmTask.reset
+
+    def recording_reset(self, seed=None):
+        reset(self, seed)
+        obs = self.get_observation()
+        seen.append(
+            (
+                seed,
+                np.asarray(obs["observation.state"]).tobytes(),
+                np.asarray(obs["observation.environment_state"]).tobytes(),
+                self.noise_rng.normal(size=4).tobytes(),  # the action-noise stream's head
+            )
+        )
+
+    monkeypatch.setattr(ArmTask, "reset", recording_reset)
+    cache = delays.PolicyCache(seeds[0])
+    for name in ("sync", "naive", "vlash", "a2c2", "vlash_a2c2"):
+        d = 0 if name == "sync" else 2
+        delays.evaluate_point("goalie", name, d, 2, 4, cache, seed=5)
+    assert len(seen) >= 5  # each point resets its task at least once (the engine's reset)
+    assert all(s == seen[0] for s in seen), "a method saw other initial states or noise"
+    assert seen[0][0] == 5
+
+
+def test_a2c2_sweep_pools_training_seeds_and_records_budgets(seeds, tmp_path, capsys):
+    out = tmp_path / "bench.json"
+    rc = delays.main(
+        [
+            "--tasks",
+            "goalie",
+            "--methods",
+            "sync",
+            "naive",
+            "a2c2",
+            "vlash",
+            "vlash_a2c2",
+            "--delays",
+            "0",
+            "2",
+            "--horizons",
+            "--n",
+            "4",
+            "--jobs",
+            "1",
+            "--checkpoints",
+            *map(str, seeds),
+            "--out",
+            str(tmp_path / "o"),
+            "--json",
+            str(out),
+        ]
+    )
+    assert rc == 0
+    data = json.loads(out.read_text())
+    rows = [
+        r for r in data["results"] if r["task"] == "goalie" and r["horizon"] == max(r["delay"], 1)
+    ]
+    by = {(r["method"], r["delay"]): r for r in rows}
+    for key in (("naive", 2), ("a2c2", 2), ("vlash_a2c2", 2), ("sync", 0)):
+        r = by[key]
+        assert r["training_seeds"] == [0, 1] and r["n_seeds"] == 2 and r["n"] == 8
+        assert len(r["per_seed"]) == 2
+        assert r["success_rate"] == pytest.approx(np.mean(r["per_seed"]))
+        assert r["train_steps"] == 10 and r["chunk"] == 8 and r["latency_model"] == "fixed"
+        assert r["env_seed"] == 0 and len(r["checkpoint_id"]) == 2
+        assert all(not str(c).startswith("/") for c in r["checkpoint_id"])  # no machine paths
+    assert by[("a2c2", 2)]["corrector_steps"] == 20 and by[("a2c2", 2)]["corrector_ms_p50"] > 0
+    assert by[("naive", 2)]["corrector_steps"] is None
+    assert data["corrector_ms_p50"] > 0 and data["corrector_ms_p99"] >= data["corrector_ms_p50"]
+    mean = [r for r in data["results"] if r["task"] == "mean" and r["method"] == "a2c2"]
+    assert mean and mean[0]["training_seeds"] == [0, 1] and mean[0]["train_steps"] == 10
+    assert "a2c2" in capsys.readouterr().out
