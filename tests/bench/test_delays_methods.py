@@ -127,6 +127,9 @@ def test_a2c2_sweep_pools_training_seeds_and_records_budgets(seeds, tmp_path, ca
             "4",
             "--jobs",
             "1",
+            "--latency-models",
+            "fixed",
+            "lognormal",
             "--checkpoints",
             *map(str, seeds),
             "--out",
@@ -138,7 +141,11 @@ def test_a2c2_sweep_pools_training_seeds_and_records_budgets(seeds, tmp_path, ca
     assert rc == 0
     data = json.loads(out.read_text())
     rows = [
-        r for r in data["results"] if r["task"] == "goalie" and r["horizon"] == max(r["delay"], 1)
+        r
+        for r in data["results"]
+        if r["task"] == "goalie"
+        and r["horizon"] == max(r["delay"], 1)
+        and r["latency_model"] == "fixed"
     ]
     by = {(r["method"], r["delay"]): r for r in rows}
     for key in (("naive", 2), ("a2c2", 2), ("vlash_a2c2", 2), ("sync", 0)):
@@ -154,4 +161,14 @@ def test_a2c2_sweep_pools_training_seeds_and_records_budgets(seeds, tmp_path, ca
     assert data["corrector_ms_p50"] > 0 and data["corrector_ms_p99"] >= data["corrector_ms_p50"]
     mean = [r for r in data["results"] if r["task"] == "mean" and r["method"] == "a2c2"]
     assert mean and mean[0]["training_seeds"] == [0, 1] and mean[0]["train_steps"] == 10
-    assert "a2c2" in capsys.readouterr().out
+    printed = capsys.readouterr().out
+    assert "a2c2" in printed and "dynamics" not in printed
+    assert "kinematic-delta-symbolic-lognormal" in printed  # its own tables
+    var = [
+        r for r in data["results"] if r["latency_model"] == "lognormal" and r["task"] == "goalie"
+    ]
+    assert {r["method"] for r in var} == {"sync", "naive", "a2c2", "vlash", "vlash_a2c2"}
+    for r in var:
+        if r["method"] != "sync":
+            assert r["delay_mean"] is not None
+    assert all(r["delay_max"] == 0 for r in var if r["method"] == "sync")  # sync: no latency

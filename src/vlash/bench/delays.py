@@ -74,6 +74,7 @@ from vlash.bench.methods import Method
 from vlash.report import machine, write_json
 from vlash.runtime.modes import ModeName
 from vlash.sim import sweep_report as _report
+from vlash.sim.latency import LATENCY_MODELS, LatencyModel
 from vlash.sim.sweep_report import ci95, task_means
 
 __all__ = ["Setting", "ci95", "grid", "lookup", "main", "plot", "summary", "task_means"]
@@ -103,30 +104,36 @@ def method(name: str) -> Method:
 
 @dataclass(frozen=True)
 class Setting:
-    """One combination of the sweep's axes; each has its own checkpoints."""
+    """One combination of the sweep's axes. suite, action kind and observation each have
+    their own checkpoints; the latency model (`vlash.sim.latency`) is how long each
+    inference takes around the point's Δ (the same checkpoints)."""
 
     suite: Suite = "kinematic"
     action_kind: ActionKind = "delta"
     observation: ObservationKind = "symbolic"
+    latency_model: LatencyModel = "fixed"
 
     def __post_init__(self) -> None:
         for name, value, valid in (
             ("suite", self.suite, SUITES),
             ("action kind", self.action_kind, ACTION_KINDS),
             ("observation", self.observation, OBSERVATIONS),
+            ("latency model", self.latency_model, LATENCY_MODELS),
         ):
             if value not in valid:
                 raise ValueError(f"unknown {name} {value!r}; valid: {list(valid)}")
 
     @property
     def tag(self) -> str:
-        return f"{self.suite}-{self.action_kind}-{self.observation}"
+        tag = f"{self.suite}-{self.action_kind}-{self.observation}"
+        return tag if self.latency_model == "fixed" else f"{tag}-{self.latency_model}"
 
     def row(self) -> dict[str, str]:
         return {
             "suite": self.suite,
             "action_kind": self.action_kind,
             "observation": self.observation,
+            "latency_model": self.latency_model,
         }
 
 
@@ -416,7 +423,10 @@ def evaluate_point(
     """One point: success of `name` on `n` rollouts of `task_name` in `setting` (seeded:
     every method faces the same initial states and disturbances), with the rollouts'
     boundary jump (mean |a_u - a_prev| at chunk switches; None without a switch) and jerk
-    (`joint_jerk_rms`)."""
+    (`joint_jerk_rms`). `setting.latency_model` (`vlash.sim.latency`): fixed Δ, or each
+    inference's delay drawn around Δ (the same draws for every method; the engine measures
+    them). Sync runs at Δ = 0 in every latency model (the upper bound)."""
+    from vlash.sim import latency as _latency
     from vlash.sim import tasks as _tasks
     from vlash.sim.evaluate import run_engine
 
@@ -439,6 +449,10 @@ def evaluate_point(
     corrector = policies.corrector(task_name, m, setting)
     if corrector is not None:
         extra["corrector"] = corrector
+    lm = setting.latency_model if m.mode != "sync" else "fixed"
+    draws = _latency.sampler(lm, delay, seed, HORIZON)
+    if draws is not None:
+        extra["delay_sampler"] = draws
     start, cpu = time.perf_counter(), time.process_time()
     success, tl = run_engine(
         task,
@@ -455,6 +469,7 @@ def evaluate_point(
     jump, within = (_finite(v) for v in tl.boundary_discontinuity())
     training = meta.training
     head = None if corrector is None else corrector.meta.training
+    tl_delays = [r.end_tick - r.start_tick for r in tl.inferences if r.end_tick is not None]
     return {
         "task": task_name,
         "method": name,
@@ -465,7 +480,8 @@ def evaluate_point(
         "horizon": k,
         "s": k if m.mode in S_SWEEP_MODES else None,
         "chunk": int(policy.horizon),
-        "latency_model": "fixed",
+        "delay_mean": float(np.mean(tl_delays)) if tl_delays else None,
+        "delay_max": max(tl_delays) if tl_delays else None,
         "env_seed": seed,
         "policy_seed": seed + 1,
         "training_seed": None if training is None else training.seed,
@@ -627,13 +643,19 @@ def parse_action_noise(items: list[str]) -> dict[str, float]:
     return out
 
 
-def settings_of(suites: list[str], kinds: list[str], observations: list[str]) -> list[Setting]:
+def settings_of(
+    suites: list[str],
+    kinds: list[str],
+    observations: list[str],
+    latency_models: list[str] = ["fixed"],  # noqa: B006 (read only)
+) -> list[Setting]:
     """Every combination of the requested axes (ValueError for an unknown value)."""
     return [
-        Setting(s, k, o)  # type: ignore[arg-type]
+        Setting(s, k, o, lm)  # type: ignore[arg-type]
         for s in suites
         for k in kinds
         for o in observations
+        for lm in latency_models
     ]
 
 
@@ -672,6 +694,13 @@ def main(argv: list[str] | None = None) -> int:
         default=["0"],
         help="env action noise in evaluation, must match the checkpoints' demos: one value "
         "for every suite and/or SUITE=VALUE (e.g. dynamics=0.1)",
+    )
+    p.add_argument(
+        "--latency-models",
+        nargs="*",
+        default=["fixed"],
+        help=f"of {list(LATENCY_MODELS)} (vlash.sim.latency): fixed Δ per point, or each "
+        "inference's delay drawn around Δ, the engine planning with its measured p90",
     )
     p.add_argument(
         "--rtc-s-sweep",
@@ -723,7 +752,7 @@ def main(argv: list[str] | None = None) -> int:
             _tasks.task_classes(t)
         for name in methods:
             method(name)
-        settings = settings_of(cfg.suites, cfg.action_kinds, cfg.observations)
+        settings = settings_of(cfg.suites, cfg.action_kinds, cfg.observations, cfg.latency_models)
         if any(d < 0 for d in cfg.delays) or cfg.horizon_delay < 0:
             raise ValueError("delays must be >= 0")
         if cfg.n < 1 or cfg.jobs < 1:
@@ -820,6 +849,7 @@ def main(argv: list[str] | None = None) -> int:
             r.get("suite", "kinematic"),
             r.get("action_kind", "delta"),
             r.get("observation", "symbolic"),
+            r.get("latency_model", "fixed"),
         )
         return (st.tag, r["method"], r["delay"], r["horizon"], r.get("checkpoint_set", 0))
 

@@ -209,7 +209,9 @@ class Engine:
             )
         self.sim_delay = worker.simulated_delay_steps
         """Δ in ticks when the worker fixes it (simulated clock); None: measured."""
-        if (self.sim_delay is not None) == clock.real_time:
+        by_tick = bool(getattr(worker, "releases_by_tick", self.sim_delay is not None))
+        """The worker releases results at simulated ticks (fixed or drawn delays)."""
+        if by_tick == clock.real_time:
             raise ValueError(
                 "a worker with a fixed simulated delay goes with a simulated clock (SimClock); "
                 "a real-time worker (thread, process, remote) with a real-time clock (WallClock)"

@@ -59,21 +59,38 @@ class SimulatedDelayWorker:
     """
 
     kind = "sim"
+    releases_by_tick = True
+    """Results come out at ticks of a simulated clock (also when the delay varies)."""
 
-    def __init__(self, policy: ChunkPolicy, delay_steps: int):
+    def __init__(
+        self,
+        policy: ChunkPolicy,
+        delay_steps: int,
+        delay_sampler: Callable[[], int] | None = None,
+    ):
+        """delay_sampler: each inference's delay in ticks drawn from it (`vlash.sim.latency`)
+        instead of `delay_steps`; the engine then measures the delays, as in real time."""
         if delay_steps < 0:
             raise ValueError(f"delay_steps must be >= 0, got {delay_steps}")
         self.policy = policy
         self.delay_steps = int(delay_steps)
+        self.delay_sampler = delay_sampler
         self.spec = PolicySpec.of(policy)
         self._pending: list[tuple[int, InferenceResult]] = []
+        self.delays: list[int] = []
+        """The delay of every inference submitted (ticks)."""
 
     @property
-    def simulated_delay_steps(self) -> int:
-        return self.delay_steps
+    def simulated_delay_steps(self) -> int | None:
+        """The fixed delay; None when it is drawn per inference (the engine measures it)."""
+        return self.delay_steps if self.delay_sampler is None else None
 
     def submit(self, req: InferenceRequest) -> None:
-        self._pending.append((req.tick + self.delay_steps, _run_policy(self.policy, req)))
+        d = self.delay_steps if self.delay_sampler is None else int(self.delay_sampler())
+        if d < 0:
+            raise ValueError(f"the delay sampler drew {d} < 0 ticks")
+        self.delays.append(d)
+        self._pending.append((req.tick + d, _run_policy(self.policy, req)))
 
     def poll(self, tick: int) -> list[InferenceResult]:
         ready = [r for t, r in self._pending if t <= tick]

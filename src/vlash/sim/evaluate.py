@@ -14,6 +14,8 @@ where inference takes exactly `delay` ticks, and read `task.success()` at the en
 
 from __future__ import annotations
 
+from collections.abc import Callable
+
 import numpy as np
 
 from vlash.core.rollforward import StateEstimator
@@ -37,21 +39,30 @@ def run_engine(
     trained_offsets: tuple[int, ...] | None = None,
     estimator: StateEstimator | None = None,
     corrector: Corrector | None = None,
+    delay_sampler: Callable[[], int] | None = None,
+    latency_window: int = 16,
+    latency_percentile: float = 90.0,
 ) -> tuple[np.ndarray, Timeline]:
     """Reset `task` (with `seed`), run every env to the end under the engine; returns
     (success [B] bool, the engine's timeline). `estimator`: the vlash roll-forward (None:
     the action space's analytic one; e.g. a simulator copy, `vlash.sim.rollforward`).
-    `corrector`: a per-tick corrector (A2C2) on top of the mode."""
+    `corrector`: a per-tick corrector (A2C2) on top of the mode. `delay_sampler`: each
+    inference's delay drawn from it (`vlash.sim.latency`); the engine then plans with the
+    `latency_percentile` of its last `latency_window` measured delays (`vlash run`'s
+    defaults), starting from `delay`."""
     if mode == "sync" and delay != 0:
         raise ValueError(f"sync runs at delay 0 (the robot waits for inference), got {delay}")
     engine = Engine(
         task,
-        SimulatedDelayWorker(policy, delay),
+        SimulatedDelayWorker(policy, delay, delay_sampler),
         EngineConfig(
             mode=mode,
             execution_horizon=execution_horizon,
             trained_offsets=trained_offsets,
             record_states=False,
+            latency_window=latency_window,
+            latency_percentile=latency_percentile,
+            initial_delay_steps=delay,
         ),
         SimClock(fps=1.0 / task.config.dt),
         estimator=estimator,
