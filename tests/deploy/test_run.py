@@ -254,3 +254,39 @@ def test_startup_to_first_action_is_reported(ckpt, tmp_path):
     assert rc == 0 and 0 < report["first_action_s"] < 60
     print(f"first action {report['first_action_s']:.2f} s after the command")
     assert np.isfinite(report["metrics"]["latency_ms_mean"])
+
+
+def _head(directory, mode: str):
+    import torch
+
+    from vlash.core import features
+    from vlash.policies import a2c2
+
+    cfg = a2c2.A2C2Config(obs_keys=(features.STATE,), obs_dim=2, action_dim=2, hidden=8)
+    head = a2c2.A2C2Head(cfg)
+    with torch.no_grad():
+        head.out.bias.fill_(0.1)
+    return a2c2.save(head, a2c2.A2C2Meta(cfg, "ckpt", mode, 3), directory)
+
+
+def test_an_a2c2_head_corrects_every_executed_tick(ckpt, tmp_path):
+    head = _head(tmp_path / "head", "vlash")
+    rc, report, robot = run_cli(
+        ckpt, tmp_path, "--mode=vlash", "--policy.num_threads=1", f"--corrector.path={head}"
+    )
+    assert rc == 0 and report["status"] == "completed"
+    m = report["metrics"]
+    assert m["corrector_ms_p50"] is not None and m["corrector_ms_p99"] >= m["corrector_ms_p50"]
+    assert m["corrections_rejected"] == 0
+    assert_held_and_disconnected(robot)
+
+
+def test_a_head_trained_for_another_mode_is_refused_before_the_robot_connects(
+    ckpt, tmp_path, capsys
+):
+    head = _head(tmp_path / "head", "naive")
+    VlashSimRobot.last = None
+    rc, report, robot = run_cli(ckpt, tmp_path, "--mode=vlash", f"--corrector.path={head}")
+    assert rc == 2 and report == {}
+    assert "trained for --mode=naive, not --mode=vlash" in capsys.readouterr().err
+    assert robot is None or (not robot.is_connected and not robot.sent)

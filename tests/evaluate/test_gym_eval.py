@@ -109,3 +109,28 @@ def test_user_estimator_fixes_a_unitless_space():
     fixed = _point(ActionSpace.delta(4), "vlash", 1, estimator=scaled_rollforward)
     assert fixed["rollforward_warning"] is None and fixed["rollforward_rel_error_max"] < 1e-5
     assert fixed["success_rate"] == _point(SPACE, "vlash", 1)["success_rate"]
+
+
+def test_vlash_eval_runs_an_a2c2_head_as_its_own_method(tmp_path):
+    import torch
+
+    from vlash.core import features
+    from vlash.policies import a2c2
+
+    tiny_flow_checkpoint(tmp_path / "ckpt", SPACE, state_dim=4, env_dim=3)
+    cfg = a2c2.A2C2Config(
+        obs_keys=(features.STATE, features.ENV_STATE), obs_dim=7, action_dim=4, hidden=8
+    )
+    head = a2c2.A2C2Head(cfg)
+    with torch.no_grad():
+        head.out.bias.fill_(0.5)  # a visible, constant correction
+    a2c2.save(head, a2c2.A2C2Meta(cfg, "ckpt", "vlash", 2), tmp_path / "head")
+    out = tmp_path / "eval"
+    argv = ["eval", "--env", "tests.fixtures.scaled_reach:make", "--env-kwargs"]
+    argv += ['{"max_steps": 20}', "--policy", str(tmp_path / "ckpt"), "--modes", "naive"]
+    argv += ["--delays", "1", "--n", "2", "--out", str(out), "--corrector", str(tmp_path / "head")]
+    assert cli.main(argv) == 0
+    rows = json.loads((out / "eval.json").read_text())["results"]
+    by = {r["method"]: r for r in rows if r["task"] != "mean"}
+    assert set(by) == {"naive", "vlash+a2c2"}
+    assert by["vlash+a2c2"]["corrector_ms_p50"] > 0 and by["naive"]["corrector_ms_p50"] is None

@@ -625,6 +625,43 @@ def _pooled_ms(rows: list[dict], key: str) -> float | None:
     return float(np.median(vals)) if vals else None
 
 
+def corrector_cost(
+    caches: list[PolicyCache],
+    settings: list[Setting],
+    tasks: list[str],
+    methods: list[str],
+    rows: list[dict],
+) -> dict[str, Any]:
+    """The A2C2 head's cost on the tick budget, for the JSON's top level: p50 / p99 at batch 1
+    (a robot; `a2c2.time_per_tick` on the first head of the sweep, in this process) and
+    the median of the sweep's per-point p50 / p99 (every env of a point in one call)."""
+    from vlash.policies import a2c2
+
+    heads = [
+        c.corrector(t, method(m), st)
+        for c in caches[:1]
+        for st in settings[:1]
+        for t in tasks[:1]
+        for m in methods
+        if method(m).corrector
+    ]
+    if not heads:
+        return {"corrector_ms_p50": None, "corrector_ms_p99": None}
+    one = a2c2.time_per_tick(heads[0], batch=1)
+    return {
+        "corrector_ms_p50": one["p50_ms"],
+        "corrector_ms_p99": one["p99_ms"],
+        "corrector_cost": {
+            "batch_1": one,
+            "note": "corrector_ms_p50/p99: batch 1 (a robot), this process, the first head of "
+            "the sweep; sweep_batched: the median over points of the per-point p50/p99 with "
+            "every env of the point in one call",
+            "sweep_batched_p50_ms": _pooled_ms(rows, "corrector_ms_p50"),
+            "sweep_batched_p99_ms": _pooled_ms(rows, "corrector_ms_p99"),
+        },
+    }
+
+
 def parse_action_noise(items: list[str]) -> dict[str, float]:
     """`--action-noise` values -> suite -> noise: a bare number sets every suite, SUITE=X
     one suite (later items win). ValueError names the valid form."""
@@ -991,8 +1028,7 @@ def main(argv: list[str] | None = None) -> int:
             },
         },
         "methods": {k: v.to_dict() for k, v in METHODS.items() if k in methods},
-        "corrector_ms_p50": _pooled_ms(per_set, "corrector_ms_p50"),
-        "corrector_ms_p99": _pooled_ms(per_set, "corrector_ms_p99"),
+        **corrector_cost(caches, settings, tasks, methods, per_set),
         "machine": machine(),
         "throughput": throughput,
         "targets": targets if len(settings) > 1 else targets[settings[0].tag],

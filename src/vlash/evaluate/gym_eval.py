@@ -11,6 +11,8 @@ gymnasium.vector.SyncVectorEnv through the runtime engine under the simulated cl
 `--success module:fn` (fn(info) -> bool or [n] bools). Panels and outputs are those of
 `vlash bench delays` (`vlash.sim.sweep_report`): `<out>/eval.{csv,json,png}`, a table per panel.
 Each point also reports the roll-forward monitor's worst relative error (`vlash.runtime.monitor`).
+`--corrector DIR` (an A2C2 head, `vlash train a2c2`) adds the method `<its mode>+a2c2`: that
+mode with the head correcting every executed action from the newest observation.
 LeRobot's own simulators by their EnvConfig (`vlash eval --env.type=libero|pusht|aloha|...`):
 `vlash.evaluate.lerobot_env`.
 """
@@ -92,9 +94,11 @@ def run_point(
     seed: int,
     max_steps: int,
     estimator: Callable[..., Any] | None = None,
+    corrector: Any = None,
 ) -> Any:
     """One episode batch of `robot` (a `GymRobot`) through the engine at (mode, Δ, K) under
-    the simulated clock (inference takes exactly Δ ticks); returns the timeline."""
+    the simulated clock (inference takes exactly Δ ticks); returns the timeline. corrector:
+    a per-tick corrector (A2C2) on top of the mode."""
     from vlash.core.rollforward import FunctionRollForward
     from vlash.runtime.clock import SimClock
     from vlash.runtime.engine import Engine, EngineConfig
@@ -110,6 +114,7 @@ def run_point(
         SimClock(),
         None if estimator is None else FunctionRollForward(estimator),
         owns_worker=False,
+        corrector=corrector,
     )
     return engine.run(max_steps, seed=seed)
 
@@ -128,9 +133,11 @@ def evaluate_point(
     robot_kw: dict[str, Any],
     task: str,
     estimator: Callable[..., Any] | None = None,
+    corrector: Any = None,
 ) -> dict[str, Any]:
     """Success of `n` seeded episodes at one (mode, Δ, K). estimator: a user roll-forward
-    fn(state, pending, observation) -> state (`FunctionRollForward`); None: the action space's."""
+    fn(state, pending, observation) -> state (`FunctionRollForward`); None: the action space's.
+    corrector: an A2C2 head run on top of `mode` (the row's method is `<mode>+a2c2`)."""
     import gymnasium as gym
 
     from vlash.runtime.adapters import GymRobot
@@ -139,7 +146,16 @@ def evaluate_point(
     robot = GymRobot(envs, meta.action_space, **robot_kw)
     start = time.perf_counter()
     tl = run_point(
-        robot, policy, meta, mode, delay, k, seed=seed, max_steps=max_steps, estimator=estimator
+        robot,
+        policy,
+        meta,
+        mode,
+        delay,
+        k,
+        seed=seed,
+        max_steps=max_steps,
+        estimator=estimator,
+        corrector=corrector,
     )
     wall = time.perf_counter() - start
     envs.close()
@@ -147,7 +163,7 @@ def evaluate_point(
     m = tl.metrics()
     return {
         "task": task,
-        "method": mode,
+        "method": mode if corrector is None else f"{mode}+a2c2",
         "delay": delay,
         "horizon": k,
         "success_rate": p,
@@ -158,6 +174,7 @@ def evaluate_point(
         "policy_calls": len(tl.inferences),
         "rollforward_rel_error_max": m["rollforward_rel_error_max"],
         "rollforward_warning": m["rollforward_warning"],
+        "corrector_ms_p50": m["corrector_ms_p50"],
         "wall_s": wall,
     }
 
@@ -195,6 +212,11 @@ def main(argv: list[str] | None = None) -> int:
         default=None,
         help="module:fn, a roll-forward fn(state, pending, observation) -> state",
     )
+    p.add_argument(
+        "--corrector",
+        default=None,
+        help="an A2C2 head (vlash train a2c2) for --policy: adds the method '<its mode>+a2c2'",
+    )
     p.add_argument("--out", default="outputs/eval")
     p.add_argument("--json", default=None)
     p.add_argument("--seed", type=int, default=0)
@@ -212,6 +234,17 @@ def main(argv: list[str] | None = None) -> int:
         if "rtc" in cfg.modes and not policy.supports_rtc:
             raise ValueError(f"{cfg.policy} does not support rtc (guided sampling)")
         grid = points(cfg.modes, cfg.delays, cfg.horizons, cfg.horizon_delay, meta.horizon)
+        head = None
+        if cfg.corrector:
+            from vlash.policies import a2c2
+
+            head = a2c2.load(cfg.corrector)
+            grid += [
+                (f"{m}+a2c2", d, k)
+                for m, d, k in points(
+                    [head.meta.mode], cfg.delays, cfg.horizons, cfg.horizon_delay, meta.horizon
+                )
+            ]
         success_fn = resolve_callable(cfg.success) if cfg.success else None
         estimator = resolve_callable(cfg.estimator) if cfg.estimator else None
         probe = make_env()
@@ -229,7 +262,9 @@ def main(argv: list[str] | None = None) -> int:
     name = cfg.env
     start = time.perf_counter()
     results = []
-    for mode, d, k in grid:
+    methods = list(dict.fromkeys(m for m, _, _ in grid))
+    for method, d, k in grid:
+        mode = method.removesuffix("+a2c2")
         r = evaluate_point(
             make_env,
             policy,
@@ -243,10 +278,11 @@ def main(argv: list[str] | None = None) -> int:
             robot_kw=robot_kw,
             task=name,
             estimator=estimator,
+            corrector=head if method != mode else None,
         )
         results.append(r)
         print(
-            f"{mode:6s} Δ={d} K={k}: success {r['success_rate']:.2f} ± {r['ci95']:.2f}"
+            f"{method:6s} Δ={d} K={k}: success {r['success_rate']:.2f} ± {r['ci95']:.2f}"
             + (f"  [{r['rollforward_warning']}]" if r["rollforward_warning"] else "")
         )
     wall = time.perf_counter() - start
@@ -272,7 +308,7 @@ def main(argv: list[str] | None = None) -> int:
         everything,
         out / "eval.png",
         [name],
-        cfg.modes,
+        methods,
         title=f"vlash eval {name}: H={meta.horizon}, {cfg.n} episodes per point, 95% CI bands",
         **panels,
     )
@@ -291,7 +327,7 @@ def main(argv: list[str] | None = None) -> int:
     write_json(out / "eval.json", payload)
     if cfg.json:
         write_json(cfg.json, payload)
-    for panel, text in _report.panel_tables(everything, cfg.modes, task=name, **panels):
+    for panel, text in _report.panel_tables(everything, methods, task=name, **panels):
         print(f"\n{name}, panel {panel}, n={cfg.n}:")
         print(text)
     print(f"\n{env_steps / max(wall, 1e-9):.0f} env steps/s, wall {wall:.1f} s")

@@ -196,6 +196,35 @@ class A2C2Corrector:
         return chunk[:, inp.index] + residual
 
 
+def time_per_tick(corrector: A2C2Corrector, batch: int = 1, n: int = 2000) -> dict[str, float]:
+    """The head's cost on the tick budget: `n` corrections of a `batch`-env tick (random
+    inputs of the trained shapes), after 50 warm-up calls; p50 / p99 in milliseconds."""
+    import time
+
+    cfg = corrector.config
+    rng = np.random.default_rng(0)
+    # the widths per key are not stored, only their sum (the head concatenates them)
+    widths = [cfg.obs_dim - (len(cfg.obs_keys) - 1)] + [1] * (len(cfg.obs_keys) - 1)
+
+    def obs() -> dict[str, np.ndarray]:
+        return {k: rng.normal(size=(batch, w)) for k, w in zip(cfg.obs_keys, widths, strict=True)}
+
+    chunk = rng.normal(size=(batch, cfg.horizon, cfg.action_dim))
+    inputs = [CorrectionInput(obs(), chunk, i % cfg.horizon, obs()) for i in range(64)]
+    times = []
+    for i in range(n + 50):
+        t0 = time.perf_counter()
+        corrector.correct(inputs[i % len(inputs)])
+        times.append(time.perf_counter() - t0)
+    ms = np.array(times[50:]) * 1e3
+    return {
+        "p50_ms": float(np.percentile(ms, 50)),
+        "p99_ms": float(np.percentile(ms, 99)),
+        "batch": batch,
+        "n": n,
+    }
+
+
 def save(head: A2C2Head, meta: A2C2Meta, directory: str | Path) -> Path:
     from safetensors.torch import save_file
 
