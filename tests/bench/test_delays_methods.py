@@ -27,6 +27,8 @@ TINY = [
     "32",
     "--corrector-steps",
     "20",
+    "--corrector-anchors",
+    "512",
 ]
 
 
@@ -73,12 +75,16 @@ def test_help_lists_every_valid_method(capsys):
         assert f"{name}:" in out, name
 
 
-def test_missing_head_names_the_command_that_trains_it(tmp_path, capsys):
-    delays_train.main([*TINY, "--variants", "plain", "--out", str(tmp_path)])
+def test_missing_head_names_the_command_that_trains_it(seeds, tmp_path, capsys):
+    import shutil
+
+    plain = delays_train.checkpoint_dir(seeds[0], "goalie", "plain")
+    shutil.copytree(plain, delays_train.checkpoint_dir(tmp_path, "goalie", "plain"))
     with pytest.raises(SystemExit):
         delays.main(["--tasks", "goalie", "--methods", "a2c2", "--checkpoints", str(tmp_path)])
     err = capsys.readouterr().err
     assert "A2C2 head" in err and "--correctors a2c2" in err and "--variants plain" in err
+    assert "1 checkpoint(s) missing" in err
 
 
 def test_every_method_at_a_point_faces_the_same_initial_states_and_noise(seeds, monkeypatch):

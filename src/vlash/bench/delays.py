@@ -625,6 +625,51 @@ def _pooled_ms(rows: list[dict], key: str) -> float | None:
     return float(np.median(vals)) if vals else None
 
 
+STUDY_METHODS = (
+    "sync",
+    "naive",
+    "rtc",
+    "rtc_train",
+    "vlash",
+    "vlash_no_offsets",
+    "a2c2",
+    "vlash_a2c2",
+    "rtc_train_a2c2",
+)
+"""The methods of the equal-terms comparison: the paper's baselines, training-time RTC, VLASH
+and its ablation, A2C2 and the two combinations with a correction head."""
+STUDY_ROOT = SHIPPED_CHECKPOINTS.parent / "methods"
+STUDY = {
+    "tasks": ["balance", "goalie"],
+    "seeds": [0, 1, 2],
+    "latency_models": ["fixed", "lognormal", "spike"],
+    "n": 256,
+    "quick_n": 16,
+    "steps": 2000,
+}
+"""The comparison's protocol: the dynamics suite (inertia, acceleration limit, state [q, q̇]),
+delta actions, PI's action noise 0.1, every variant trained for the same steps on its seed's
+demos (`python -m vlash.bench.delays_train --suite dynamics --action-noise 0.1 --steps 2000
+--seed S --variants plain offsets rtc_train --correctors a2c2 vlash_a2c2 rtc_train_a2c2`),
+shipped in `STUDY_ROOT`/seed{S}."""
+
+
+def study_defaults(cfg: argparse.Namespace, default_delays: list[int]) -> None:
+    """Fill what `--study` sets and the command line left unset."""
+    cfg.checkpoints = cfg.checkpoints or [str(STUDY_ROOT / f"seed{s}") for s in STUDY["seeds"]]
+    cfg.tasks = cfg.tasks or list(STUDY["tasks"])
+    cfg.methods = cfg.methods or list(STUDY_METHODS)
+    cfg.suites = cfg.suites or ["dynamics"]
+    cfg.action_kinds = cfg.action_kinds or ["delta"]
+    cfg.action_noise = cfg.action_noise or ["dynamics=0.1"]
+    cfg.latency_models = cfg.latency_models or list(STUDY["latency_models"])
+    cfg.n = cfg.n or (STUDY["quick_n"] if cfg.quick else STUDY["n"])
+    if cfg.horizons is None:
+        cfg.horizons = []
+    if cfg.quick and cfg.delays == default_delays:
+        cfg.delays = [0, 2, 4]
+
+
 def corrector_cost(
     caches: list[PolicyCache],
     settings: list[Setting],
@@ -702,6 +747,15 @@ def main(argv: list[str] | None = None) -> int:
 
     p = argparse.ArgumentParser(prog="vlash bench delays", description=__doc__.splitlines()[0])
     p.add_argument("--quick", action="store_true", help="64 rollouts per point, K in 2,4,7")
+    p.add_argument(
+        "--study",
+        action="store_true",
+        help="the equal-terms comparison (docs/results/bench_methods.json) on its shipped "
+        f"checkpoints: {STUDY['tasks']} on the dynamics suite, training seeds "
+        f"{STUDY['seeds']} pooled, every method of STUDY_METHODS, latency models "
+        f"{STUDY['latency_models']}; with --quick: {STUDY['quick_n']} rollouts per seed and "
+        "point, Δ in 0,2,4. Flags given explicitly still override it",
+    )
     p.add_argument("--n", type=int, default=None, help="rollouts per point (default 1024)")
     p.add_argument("--tasks", nargs="*", default=None, help=f"default: {sorted(_tasks.TASKS)}")
     p.add_argument(
@@ -728,14 +782,14 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument(
         "--action-noise",
         nargs="*",
-        default=["0"],
-        help="env action noise in evaluation, must match the checkpoints' demos: one value "
+        default=None,
+        help="env action noise in evaluation, must match the checkpoints' demos (default 0): one value "
         "for every suite and/or SUITE=VALUE (e.g. dynamics=0.1)",
     )
     p.add_argument(
         "--latency-models",
         nargs="*",
-        default=["fixed"],
+        default=None,
         help=f"of {list(LATENCY_MODELS)} (vlash.sim.latency): fixed Δ per point, or each "
         "inference's delay drawn around Δ, the engine planning with its measured p90",
     )
@@ -774,6 +828,10 @@ def main(argv: list[str] | None = None) -> int:
         help="reuse the points already in <out>/delays.partial.jsonl (same n) and run the rest",
     )
     cfg = p.parse_args(argv)
+    if cfg.study:
+        study_defaults(cfg, p.get_default("delays"))
+    cfg.action_noise = cfg.action_noise or ["0"]
+    cfg.latency_models = cfg.latency_models or ["fixed"]
     cfg.n = cfg.n or (64 if cfg.quick else 1024)
     cfg.horizons = (
         cfg.horizons if cfg.horizons is not None else ([2, 4, 7] if cfg.quick else list(HORIZONS))

@@ -129,6 +129,7 @@ def train_corrector(
     suite: Suite = "kinematic",
     episodes: int = 1024,
     max_delay: int = 4,
+    anchors: int = 16384,
 ) -> Path:
     """Train (or reuse) the A2C2 head of method `method_name` (its base checkpoint must
     exist) on `task_name`; returns its directory."""
@@ -158,6 +159,7 @@ def train_corrector(
             max_delay=max_delay,
             output_dir=str(path),
             episodes=episodes,
+            anchors=anchors,
             steps=steps,
             seed=seed,
             progress=False,
@@ -363,6 +365,9 @@ def main(argv: list[str] | None = None) -> int:
         "(each needs its base variant)",
     )
     p.add_argument("--corrector-steps", type=int, default=CORRECTOR_STEPS)
+    p.add_argument(
+        "--corrector-anchors", type=int, default=16384, help="chunk starts sampled per head"
+    )
     p.add_argument("--width", type=int, default=48)
     p.add_argument("--channel-hidden", type=int, default=128)
     p.add_argument("--batch-size", type=int, default=256)
@@ -419,6 +424,7 @@ def main(argv: list[str] | None = None) -> int:
                     action_kind=args.action_kind,
                     suite=args.suite,
                     episodes=args.episodes,
+                    anchors=args.corrector_anchors,
                 )
             except ValueError as e:
                 p.error(str(e))
