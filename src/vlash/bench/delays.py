@@ -639,7 +639,7 @@ STUDY_METHODS = (
 """The methods of the equal-terms comparison: the paper's baselines, training-time RTC, VLASH
 and its ablation, A2C2 and the two combinations with a correction head."""
 STUDY_ROOT = SHIPPED_CHECKPOINTS.parent / "methods"
-STUDY = {
+STUDY: dict[str, Any] = {
     "tasks": ["balance", "goalie"],
     "seeds": [0, 1, 2],
     "latency_models": ["fixed", "lognormal", "spike"],
