@@ -54,14 +54,14 @@ from __future__ import annotations
 import argparse
 import math
 import time
-from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
+from vlash.bench import methods as _methods
+from vlash.bench.methods import Method
 from vlash.report import machine, table, write_json
-from vlash.runtime.modes import ModeName
 
 TASKS = ("pick_place", "stack", "sort")
 DELAYS = (0, 1, 2, 3)
@@ -78,23 +78,11 @@ CONFIGS = Path(__file__).resolve().parents[3] / "configs" / "train"
 DEFAULT_OUT = Path("outputs/manip")
 
 
-@dataclass(frozen=True)
-class Method:
-    mode: ModeName
-    variant: str
-    lag: bool = False
-    """vlash only: the roll-forward models the servos' lag (`SERVO_GAIN`) instead of taking
-    the last pending target as the state."""
-
-
-METHODS: dict[str, Method] = {
-    "sync": Method("sync", "plain"),
-    "naive": Method("naive", "plain"),
-    "rtc": Method("rtc", "plain"),
-    "vlash": Method("vlash", "offsets"),
-    "vlash_no_offsets": Method("vlash", "plain"),
-    "vlash_lag": Method("vlash", "offsets", lag=True),
-}
+MANIP_METHODS = ("sync", "naive", "rtc", "vlash", "vlash_no_offsets", "vlash_lag")
+"""The registry's methods this suite runs (`vlash.bench.methods`; vlash_lag: the roll-forward
+models the servos' lag, `SERVO_GAIN`, instead of taking the last pending target as the
+state). A2C2 heads read observation vectors: the camera-only manipulation policies have none."""
+METHODS: dict[str, Method] = {n: _methods.METHODS[n] for n in MANIP_METHODS}
 
 SERVO_GAIN = (0.708, 0.707, 0.766, 0.722, 0.383, 1.0)
 """Per action dim, the fraction of the gap to its target each joint closes per tick
@@ -186,7 +174,9 @@ def evaluate(
             record_states=False,
         ),
         SimClock(fps=float(task.fps)),
-        ActionRollForward(policy.action_space.with_units(gain=SERVO_GAIN)) if m.lag else None,
+        ActionRollForward(policy.action_space.with_units(gain=SERVO_GAIN))
+        if m.estimator == "lag"
+        else None,
     )
     t0 = time.perf_counter()
     engine.run(task.config.episode_steps + 1, seed=seed)
