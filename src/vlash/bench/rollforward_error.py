@@ -1,0 +1,98 @@
+"""How far VLASH's roll-forward is from where the arm really is, per state dim, on the
+scripted expert's own demos (no learned policy involved): the measured part of "why VLASH
+loses to naive on the dynamics suite with absolute targets".
+
+    python -m vlash.bench.rollforward_error --suite dynamics --action-kind absolute \
+        --tasks goalie balance catch --json docs/results/rollforward_dynamics_absolute.json
+
+For every demo frame t and Δ, the state after the Δ commands a_t..a_{t+Δ-1} is predicted by
+each estimator of `vlash.core.calibrate` and compared with the recorded s_{t+Δ}; the table is
+the RMS error over the RMS motion |s_{t+Δ} - s_t|, per state dim (1.0 = as wrong as not
+rolling forward at all for a dim that moves):
+
+    none    s_t (naive's conditioning)
+    space   the action space's rules: absolute q <- the last target, q̇ kept as observed
+    fitted  the same with the servo's lag fitted (s += gain (target - s) per tick)
+"""
+
+from __future__ import annotations
+
+import argparse
+from typing import Any
+
+import numpy as np
+
+from vlash.core.calibrate import calibrate
+from vlash.report import machine, table, write_json
+
+
+def measure(
+    task: str,
+    suite: str,
+    action_kind: str,
+    delays: list[int],
+    episodes: int,
+    action_noise: float,
+    seed: int = 0,
+) -> dict[str, Any]:
+    from vlash.bench.delays_train import DISTURBANCE
+    from vlash.sim import demos, tasks
+
+    trajs = demos.expert_trajectories(
+        task,
+        episodes,
+        action_kind,  # type: ignore[arg-type]
+        seed,
+        DISTURBANCE,
+        suite=suite,  # type: ignore[arg-type]
+        action_noise=action_noise,
+    )
+    space = tasks.make_task(task, 1, action_kind=action_kind, suite=suite).action_space  # type: ignore[arg-type]
+    cal = calibrate([t.state for t in trajs], [t.action for t in trajs], space, delays)
+    return {
+        "task": task,
+        "gain": list(cal.gain),
+        "errors": {str(d): cal.errors[d] for d in delays},
+        "episodes": len(trajs),
+    }
+
+
+def main(argv: list[str] | None = None) -> int:
+    p = argparse.ArgumentParser(
+        prog="python -m vlash.bench.rollforward_error", description=__doc__.splitlines()[0]
+    )
+    p.add_argument("--tasks", nargs="*", default=["goalie", "balance", "catch"])
+    p.add_argument("--suite", default="dynamics")
+    p.add_argument("--action-kind", default="absolute")
+    p.add_argument("--delays", nargs="*", type=int, default=[1, 2, 4])
+    p.add_argument("--episodes", type=int, default=128)
+    p.add_argument("--action-noise", type=float, default=0.1)
+    p.add_argument("--json", default=None)
+    args = p.parse_args(argv)
+    rows = [
+        measure(t, args.suite, args.action_kind, args.delays, args.episodes, args.action_noise)
+        for t in args.tasks
+    ]
+    names = ["q1", "q2", "q1_dot", "q2_dot"] if args.suite == "dynamics" else ["q1", "q2"]
+    for r in rows:
+        print(
+            f"\n{r['task']} ({args.suite}, {args.action_kind}), fitted gain {np.round(r['gain'], 3).tolist()}:"
+        )
+        body = [
+            {"delay": d, "estimator": est, **dict(zip(names, errs, strict=True))}
+            for d, by in r["errors"].items()
+            for est, errs in by.items()
+            if est in ("none", "space", "fitted")
+        ]
+        cols = [("delay", "Δ"), ("estimator", "estimator"), *((n, n) for n in names)]
+        print(table(body, cols, digits=2))
+    if args.json:
+        write_json(
+            args.json,
+            {"config": vars(args), "machine": machine(), "state_dims": names, "results": rows},
+        )
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
