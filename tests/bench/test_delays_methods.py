@@ -178,3 +178,93 @@ def test_a2c2_sweep_pools_training_seeds_and_records_budgets(seeds, tmp_path, ca
         if r["method"] != "sync":
             assert r["delay_mean"] is not None
     assert all(r["delay_max"] == 0 for r in var if r["method"] == "sync")  # sync: no latency
+
+
+def test_study_runs_on_the_shipped_checkpoints(tmp_path):
+    """`--study` on a fresh clone: the shipped three training seeds' checkpoints and heads,
+    pooled, every row carrying the equal budgets."""
+    out = tmp_path / "study.json"
+    rc = delays.main(
+        [
+            "--study",
+            "--quick",
+            "--tasks",
+            "goalie",
+            "--methods",
+            "naive",
+            "a2c2",
+            "--delays",
+            "2",
+            "--n",
+            "2",
+            "--latency-models",
+            "fixed",
+            "--jobs",
+            "1",
+            "--out",
+            str(tmp_path / "o"),
+            "--json",
+            str(out),
+        ]
+    )
+    assert rc == 0
+    data = json.loads(out.read_text())
+    rows = [r for r in data["results"] if r["task"] == "goalie"]
+    assert {r["method"] for r in rows} == {"naive", "a2c2"}
+    for r in rows:
+        assert r["suite"] == "dynamics" and r["action_kind"] == "delta"
+        assert r["training_seeds"] == list(delays.STUDY["seeds"]) and r["n"] == 6
+        assert r["train_steps"] == delays.STUDY["steps"]
+    a2c2_row = next(r for r in rows if r["method"] == "a2c2")
+    assert a2c2_row["corrector_steps"] == delays_train.CORRECTOR_STEPS
+    assert data["corrector_ms_p50"] > 0
+
+
+def test_chunk_size_and_dmax_are_training_settings(tmp_path, capsys):
+    """--horizon / --max-offset: H and d_max for the offsets, training-time RTC and the heads;
+    a cached checkpoint of another H is refused, not silently reused."""
+    from vlash.policies import a2c2, pretrained
+
+    args = [*TINY, "--variants", "offsets", "rtc_train", "--out", str(tmp_path)]
+    args += ["--horizon", "12", "--max-offset", "6", "--correctors", "vlash_a2c2"]
+    assert delays_train.main(args) == 0
+    off = pretrained.read_meta(delays_train.checkpoint_dir(tmp_path, "goalie", "offsets"))
+    assert off.horizon == 12 and list(off.trained_offsets) == list(range(7))
+    rtc = delays_train.checkpoint_dir(tmp_path, "goalie", "rtc_train")
+    assert pretrained.read_meta(rtc).horizon == 12
+    head = delays_train.corrector_dir(
+        delays_train.checkpoint_dir(tmp_path, "goalie", "offsets"), "vlash"
+    )
+    assert a2c2.read_meta(head).max_delay == 6
+    with pytest.raises(SystemExit):
+        delays_train.main([*TINY, "--variants", "offsets", "--out", str(tmp_path)])
+    assert "chunk H=12, not 8" in capsys.readouterr().err
+    with pytest.raises(SystemExit):
+        delays_train.main([*TINY, "--horizon", "8", "--max-offset", "8", "--out", str(tmp_path)])
+
+
+def test_ship_copies_what_loading_needs_and_the_sweep_runs_on_it(seeds, tmp_path):
+    from vlash.bench import ship
+    from vlash.policies import a2c2, pretrained
+
+    dst = tmp_path / "shipped"
+    dirs = ship.ship(seeds[0], dst)
+    names = sorted(d.name for d in dirs)
+    assert names == [
+        "goalie-delta-offsets",
+        "goalie-delta-offsets-a2c2-vlash",
+        "goalie-delta-plain",
+        "goalie-delta-plain-a2c2-naive",
+    ]
+    files = {f.name for f in dst.rglob("*") if f.is_file()}
+    assert "optimizer_state.pt" not in files and "metrics.jsonl" not in files
+    head = dst / "goalie-delta-plain-a2c2-naive"
+    assert a2c2.read_meta(head).base == "goalie-delta-plain"  # no machine path
+    assert pretrained.resolve(dst / "goalie-delta-plain") == dst / "goalie-delta-plain"
+    out = tmp_path / "b.json"
+    args = ["--tasks", "goalie", "--methods", "a2c2", "--delays", "1", "--horizons"]
+    args += ["--n", "2", "--jobs", "1", "--checkpoints", str(dst), "--out", str(tmp_path / "o")]
+    assert delays.main([*args, "--json", str(out)]) == 0
+    assert json.loads(out.read_text())["results"][0]["corrector_steps"] == 20
+    with pytest.raises(ValueError, match="no checkpoint"):
+        ship.ship(tmp_path / "o", tmp_path / "x")

@@ -631,13 +631,16 @@ STUDY_METHODS = (
     "rtc",
     "rtc_train",
     "vlash",
+    "vlash_simulator",
     "vlash_no_offsets",
     "a2c2",
     "vlash_a2c2",
     "rtc_train_a2c2",
 )
 """The methods of the equal-terms comparison: the paper's baselines, training-time RTC, VLASH
-and its ablation, A2C2 and the two combinations with a correction head."""
+(analytic and the paper's simulator roll-forward: on the dynamics suite the sum of pending
+delta commands is not where a servo with inertia ends up) and its ablation, A2C2 and the two
+combinations with a correction head."""
 STUDY_ROOT = SHIPPED_CHECKPOINTS.parent / "methods"
 STUDY: dict[str, Any] = {
     "tasks": ["balance", "goalie"],
@@ -646,17 +649,29 @@ STUDY: dict[str, Any] = {
     "n": 256,
     "quick_n": 16,
     "steps": 2000,
+    "chunks": {
+        8: {"max_offset": 4, "delays": [0, 1, 2, 3, 4]},
+        16: {"max_offset": 8, "delays": [0, 2, 4, 6, 8]},
+    },
 }
 """The comparison's protocol: the dynamics suite (inertia, acceleration limit, state [q, q̇]),
 delta actions, PI's action noise 0.1, every variant trained for the same steps on its seed's
-demos (`python -m vlash.bench.delays_train --suite dynamics --action-noise 0.1 --steps 2000
---seed S --variants plain offsets rtc_train --correctors a2c2 vlash_a2c2 rtc_train_a2c2`),
-shipped in `STUDY_ROOT`/seed{S}."""
+demos, per chunk size H with its d_max (`python -m vlash.bench.delays_train --suite dynamics
+--action-noise 0.1 --steps 2000 --horizon H --max-offset D --seed S --variants plain offsets
+rtc_train --correctors a2c2 vlash_a2c2 rtc_train_a2c2`), shipped in `study_root(H, S)`; Δ up to
+d_max (naive timing executes K = Δ actions from index Δ: 2Δ <= H)."""
+
+
+def study_root(chunk: int, seed: int) -> Path:
+    """Where the study's checkpoints of chunk size `chunk` and training seed `seed` ship."""
+    return STUDY_ROOT / f"h{chunk}" / f"seed{seed}"
 
 
 def study_defaults(cfg: argparse.Namespace, default_delays: list[int]) -> None:
-    """Fill what `--study` sets and the command line left unset."""
-    cfg.checkpoints = cfg.checkpoints or [str(STUDY_ROOT / f"seed{s}") for s in STUDY["seeds"]]
+    """Fill what `--study H` sets and the command line left unset."""
+    if cfg.study not in STUDY["chunks"]:
+        raise ValueError(f"--study: no study at H={cfg.study}; valid: {list(STUDY['chunks'])}")
+    cfg.checkpoints = cfg.checkpoints or [str(study_root(cfg.study, s)) for s in STUDY["seeds"]]
     cfg.tasks = cfg.tasks or list(STUDY["tasks"])
     cfg.methods = cfg.methods or list(STUDY_METHODS)
     cfg.suites = cfg.suites or ["dynamics"]
@@ -666,8 +681,9 @@ def study_defaults(cfg: argparse.Namespace, default_delays: list[int]) -> None:
     cfg.n = cfg.n or (STUDY["quick_n"] if cfg.quick else STUDY["n"])
     if cfg.horizons is None:
         cfg.horizons = []
-    if cfg.quick and cfg.delays == default_delays:
-        cfg.delays = [0, 2, 4]
+    if cfg.delays == default_delays:
+        delays = STUDY["chunks"][cfg.study]["delays"]
+        cfg.delays = delays[::2] if cfg.quick else list(delays)
 
 
 def corrector_cost(
@@ -749,12 +765,18 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--quick", action="store_true", help="64 rollouts per point, K in 2,4,7")
     p.add_argument(
         "--study",
-        action="store_true",
+        type=int,
+        nargs="?",
+        const=8,
+        default=None,
+        metavar="H",
         help="the equal-terms comparison (docs/results/bench_methods.json) on its shipped "
-        f"checkpoints: {STUDY['tasks']} on the dynamics suite, training seeds "
-        f"{STUDY['seeds']} pooled, every method of STUDY_METHODS, latency models "
-        f"{STUDY['latency_models']}; with --quick: {STUDY['quick_n']} rollouts per seed and "
-        "point, Δ in 0,2,4. Flags given explicitly still override it",
+        f"checkpoints of chunk size H (default 8; of {list(STUDY['chunks'])}): "
+        f"{STUDY['tasks']} on the dynamics suite, training seeds {STUDY['seeds']} pooled, "
+        f"every method of STUDY_METHODS, latency models {STUDY['latency_models']}, Δ up to "
+        f"H's d_max ({ {h: c['delays'] for h, c in STUDY['chunks'].items()} }); with --quick: "
+        f"{STUDY['quick_n']} rollouts per seed and point, every other Δ. Flags given "
+        "explicitly still override it",
     )
     p.add_argument("--n", type=int, default=None, help="rollouts per point (default 1024)")
     p.add_argument("--tasks", nargs="*", default=None, help=f"default: {sorted(_tasks.TASKS)}")
@@ -828,8 +850,11 @@ def main(argv: list[str] | None = None) -> int:
         help="reuse the points already in <out>/delays.partial.jsonl (same n) and run the rest",
     )
     cfg = p.parse_args(argv)
-    if cfg.study:
-        study_defaults(cfg, p.get_default("delays"))
+    if cfg.study is not None:
+        try:
+            study_defaults(cfg, p.get_default("delays"))
+        except ValueError as e:
+            p.error(str(e))
     cfg.action_noise = cfg.action_noise or ["0"]
     cfg.latency_models = cfg.latency_models or ["fixed"]
     cfg.n = cfg.n or (64 if cfg.quick else 1024)

@@ -207,16 +207,22 @@ def train_config(
     suite: Suite = "kinematic",
     action_noise: float = 0.0,
     experts: int = 1,
+    horizon: int = 8,
+    max_offset: int = 4,
     log_every: int = 500,
 ) -> TrainConfig:
     """One checkpoint's training run. The old in-policy `fit` loop as config: AdamW lr 1e-3
     (betas 0.9/0.999, weight decay 1e-4), grad clip 1.0, linear warmup over steps // 20 then
-    cosine to 0, batch 256, single-offset samples with d ~ U{0..max_offset}."""
+    cosine to 0, batch 256, single-offset samples with d ~ U{0..max_offset}. `horizon` is the
+    chunk H; `max_offset` the offsets' d_max and training-time RTC's prefix bound (the
+    variants that use one)."""
     steps = DEFAULT_STEPS[variant] if steps is None else steps
+    if not 0 <= max_offset < horizon:
+        raise ValueError(f"max_offset must be in [0, horizon), got {max_offset} at H={horizon}")
     return TrainConfig(
         dataset=DatasetConfig(
             kind="sim_expert",
-            max_offset=VARIANTS[variant],
+            max_offset=max_offset if VARIANTS[variant] else 0,
             shared_observation=False,
             action_kind=action_kind,  # type: ignore[arg-type]
             sim=SimExpertConfig(
@@ -230,10 +236,14 @@ def train_config(
             ),
         ),
         policy=PolicyConfig(
-            type="flow_mixer", horizon=8, width=width, channel_hidden=channel_hidden, num_steps=5
+            type="flow_mixer",
+            horizon=horizon,
+            width=width,
+            channel_hidden=channel_hidden,
+            num_steps=5,
         ),
         rtc_train=RTCTrainConfig(
-            max_delay=RTC_TRAIN_DELAY.get(variant, 0),
+            max_delay=max_offset if variant in RTC_TRAIN_DELAY else 0,
             state_offset_from_prefix=variant == "offsets_rtc_train",
         ),
         optimizer=OptimizerConfig(
@@ -258,12 +268,18 @@ def train_config(
     )
 
 
-def _cached(path: Path, sim: SimExpertConfig) -> bool:
+def _cached(path: Path, sim: SimExpertConfig, horizon: int | None = None) -> bool:
     """True when `path` holds a checkpoint; one recorded with other demo settings
-    (disturbance, suite, action noise, experts, observation) is a ValueError."""
+    (disturbance, suite, action noise, experts, observation) or another chunk size is a
+    ValueError."""
     if not _pretrained.is_checkpoint(path):
         return False
     meta = _pretrained.read_meta(path)
+    if horizon is not None and meta.horizon != horizon:
+        raise ValueError(
+            f"{path} has chunk H={meta.horizon}, not {horizon}: "
+            "pass --force to retrain it or --out for another cache"
+        )
     cached = checkpoint_disturbance(meta)
     if cached != sim.disturbance:
         raise ValueError(
@@ -294,7 +310,7 @@ def train_or_reuse(cfg: TrainConfig, *, force: bool = False) -> Path:
     path = Path(cfg.output_dir)
     if force and path.exists():
         shutil.rmtree(path)
-    if _cached(path, cfg.dataset.sim):
+    if _cached(path, cfg.dataset.sim, cfg.policy.horizon):
         print(f"{path}: cached", flush=True)
         return path
     _trainer.train(cfg)
@@ -382,6 +398,14 @@ def main(argv: list[str] | None = None) -> int:
         help="env action noise in the demos (PI's Kinetix protocol: 0.1)",
     )
     p.add_argument("--experts", type=int, default=1, help="scripted-expert variants mixed")
+    p.add_argument("--horizon", type=int, default=8, help="chunk size H")
+    p.add_argument(
+        "--max-offset",
+        type=int,
+        default=4,
+        help="d_max: the offsets' bound, training-time RTC's prefix bound and the A2C2 "
+        "heads' simulated delays",
+    )
     p.add_argument("--force", action="store_true")
     args = p.parse_args(argv)
     for name in args.tasks:
@@ -391,6 +415,8 @@ def main(argv: list[str] | None = None) -> int:
             p.error(f"unknown variant {v!r}; valid: {sorted(VARIANTS)}")
     if args.action_noise < 0 or args.experts < 1:
         p.error("--action-noise must be >= 0 and --experts >= 1")
+    if not 0 <= args.max_offset < args.horizon:
+        p.error(f"--max-offset must be in [0, --horizon), got {args.max_offset}")
     summary = train_grid(
         p,
         train_one,
@@ -410,6 +436,8 @@ def main(argv: list[str] | None = None) -> int:
         suite=args.suite,
         action_noise=args.action_noise,
         experts=args.experts,
+        horizon=args.horizon,
+        max_offset=args.max_offset,
     )
     for name in args.tasks:
         for c in args.correctors:
@@ -425,6 +453,7 @@ def main(argv: list[str] | None = None) -> int:
                     suite=args.suite,
                     episodes=args.episodes,
                     anchors=args.corrector_anchors,
+                    max_delay=args.max_offset,
                 )
             except ValueError as e:
                 p.error(str(e))

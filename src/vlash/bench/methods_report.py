@@ -1,8 +1,10 @@
 """Markdown tables of a `vlash bench delays` sweep JSON (e.g. docs/results/bench_methods.json):
-one table per axis combination (suite, action kind, observation, latency model) with the task
-mean of every method at every Δ, pooled over the training seeds, and the budgets behind it.
+one table per axis combination (suite, action kind, observation, chunk size H, latency model)
+with the task mean of every method at every Δ, pooled over the training seeds, and the
+budgets behind it. `merge` joins the sweeps of one study run per chunk size into one file.
 
     python -m vlash.bench.methods_report docs/results/bench_methods.json
+    python -m vlash.bench.methods_report merge H8.json H16.json --out docs/results/bench_methods.json
 
 The README's results table is this output between its `<!-- bench_methods -->` markers; a
 test regenerates it from the JSON and fails when they differ.
@@ -16,7 +18,7 @@ from pathlib import Path
 from typing import Any
 
 BEGIN, END = "<!-- bench_methods:begin -->", "<!-- bench_methods:end -->"
-AXES = ("suite", "action_kind", "observation", "latency_model")
+AXES = ("suite", "action_kind", "observation", "chunk", "latency_model")
 
 
 def _fmt(r: dict[str, Any] | None, best: float) -> str:
@@ -30,12 +32,17 @@ def tables(payload: dict[str, Any]) -> str:
     """The report as markdown (deterministic: a function of the JSON only)."""
     rows = [r for r in payload["results"] if r["task"] == "mean"]
     methods = list(payload["config"]["methods"])
-    delays = payload["config"]["delays"]
     out: list[str] = []
-    combos = sorted({tuple(r.get(a) for a in AXES) for r in rows}, key=lambda c: tuple(map(str, c)))
+    combos = sorted(
+        {tuple(r.get(a) for a in AXES) for r in rows},
+        key=lambda c: tuple(x if isinstance(x, int) else str(x) for x in c),
+    )
     for combo in combos:
         where = dict(zip(AXES, combo, strict=True))
         sel = [r for r in rows if all(r.get(a) == v for a, v in where.items())]
+        delays = sorted(
+            {r["delay"] for r in sel if payload["methods"][r["method"]]["mode"] != "sync"}
+        )
 
         def at(m: str, d: int, sel: list[dict] = sel) -> dict | None:
             sync = payload["methods"][m]["mode"] == "sync"
@@ -53,7 +60,7 @@ def tables(payload: dict[str, Any]) -> str:
         tasks = payload["config"]["tasks"]
         out.append(
             f"**{where['suite']} suite, {where['action_kind']} actions, {where['observation']} "
-            f"observations, latency {where['latency_model']}** — task mean over "
+            f"observations, H = {where['chunk']}, latency {where['latency_model']}** — task mean over "
             f"{', '.join(tasks)}; training seeds {seeds}; success % ± 95 % CI over seeds × "
             f"rollouts; K = max(Δ, 1); sync runs at Δ = 0 (the upper bound)"
         )
@@ -105,10 +112,63 @@ def _budgets(payload: dict[str, Any]) -> str:
     return line + "."
 
 
-def main(argv: list[str] | None = None) -> int:
-    p = argparse.ArgumentParser(
-        prog="python -m vlash.bench.methods_report", description=__doc__.splitlines()[0]
+def merge(payloads: list[dict[str, Any]], names: list[str]) -> dict[str, Any]:
+    """One study file from the sweeps of one run per chunk size: the rows concatenated (a
+    point present in two inputs is a ValueError), methods and delays united, every input's
+    config kept under `runs`, the corrector cost of the first input that measured one."""
+    seen: set[tuple] = set()
+    results: list[dict] = []
+    for pl in payloads:
+        for r in pl["results"]:
+            key = tuple(str(r.get(a)) for a in (*AXES, "task", "method", "delay", "horizon"))
+            if key in seen:
+                raise ValueError(f"point {key} is in two inputs")
+            seen.add(key)
+            results.append(r)
+    methods: dict[str, Any] = {}
+    for pl in payloads:
+        methods.update(pl["methods"])
+    first = payloads[0]
+    config = dict(first["config"])
+    config["methods"] = list(dict.fromkeys(m for pl in payloads for m in pl["config"]["methods"]))
+    config["delays"] = sorted({d for pl in payloads for d in pl["config"]["delays"]})
+    out: dict[str, Any] = {
+        k: v for k, v in first.items() if k not in ("results", "config", "methods")
+    }
+    timed = next((pl for pl in payloads if pl.get("corrector_ms_p50") is not None), first)
+    for k in ("corrector_ms_p50", "corrector_ms_p99", "corrector_cost"):
+        if k in timed:
+            out[k] = timed[k]
+    out.update(
+        config=config,
+        methods=methods,
+        runs=[{"file": n, "config": pl["config"]} for n, pl in zip(names, payloads, strict=True)],
+        results=results,
     )
+    return out
+
+
+def main(argv: list[str] | None = None) -> int:
+    import sys
+
+    argv = sys.argv[1:] if argv is None else argv
+    prog = "python -m vlash.bench.methods_report"
+    if argv[:1] == ["merge"]:
+        p = argparse.ArgumentParser(
+            prog=f"{prog} merge", description=(merge.__doc__ or "").splitlines()[0]
+        )
+        p.add_argument("inputs", nargs="+", help="vlash bench delays JSONs")
+        p.add_argument("--out", required=True)
+        args = p.parse_args(argv[1:])
+        payloads = [json.loads(Path(f).read_text()) for f in args.inputs]
+        try:
+            merged = merge(payloads, [Path(f).name for f in args.inputs])
+        except ValueError as e:
+            p.error(str(e))
+        Path(args.out).write_text(json.dumps(merged, indent=1, allow_nan=False) + "\n")
+        print(f"{len(merged['results'])} rows -> {args.out}")
+        return 0
+    p = argparse.ArgumentParser(prog=prog, description=(__doc__ or "").splitlines()[0])
     p.add_argument("json", help="a vlash bench delays JSON")
     args = p.parse_args(argv)
     print(tables(json.loads(Path(args.json).read_text())), end="")

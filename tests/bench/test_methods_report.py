@@ -1,0 +1,96 @@
+"""The README's equal-terms table is `vlash.bench.methods_report` of the shipped
+`docs/results/bench_methods.json`: regenerated here, it must match the README byte for byte."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import pytest
+
+from vlash.bench import methods_report
+
+ROOT = Path(__file__).resolve().parents[2]
+RESULTS = ROOT / "docs" / "results" / "bench_methods.json"
+
+
+def _between_markers(text: str) -> str:
+    begin = text.index(methods_report.BEGIN) + len(methods_report.BEGIN)
+    return text[begin : text.index(methods_report.END)].strip("\n") + "\n"
+
+
+def test_readme_table_is_the_report_of_the_results_file():
+    payload = json.loads(RESULTS.read_text())
+    readme = (ROOT / "README.md").read_text()
+    assert _between_markers(readme) == methods_report.tables(payload)
+
+
+def test_report_marks_the_best_non_sync_method_per_delay():
+    row = dict(
+        suite="dynamics",
+        action_kind="delta",
+        observation="symbolic",
+        latency_model="fixed",
+        chunk=8,
+    )
+    results = [
+        {
+            **row,
+            "task": "mean",
+            "method": m,
+            "delay": d,
+            "horizon": 2,  # K = max(Δ, 1) at the column Δ = 2 (sync runs it at Δ = 0)
+            "success_rate": s,
+            "ci95": 0.01,
+            "training_seeds": [0, 1, 2],
+        }
+        for m, d, s in [("sync", 0, 0.99), ("naive", 2, 0.4), ("a2c2", 2, 0.8)]
+    ]
+    payload = {
+        "results": results,
+        "config": {"methods": ["sync", "naive", "a2c2"], "delays": [2], "tasks": ["goalie"]},
+        "methods": {
+            "sync": {"mode": "sync"},
+            "naive": {"mode": "naive"},
+            "a2c2": {"mode": "naive"},
+        },
+    }
+    text = methods_report.tables(payload)
+    assert "| a2c2 | **80.0 ±1.0** |" in text
+    assert "| naive | 40.0 ±1.0 |" in text
+    assert "| sync | 99.0 ±1.0 |" in text  # the upper bound, never marked
+
+
+def _payload(chunk: int, delays: list[int]) -> dict:
+    row = dict(suite="dynamics", action_kind="delta", observation="symbolic", chunk=chunk)
+    row["latency_model"] = "fixed"
+    results = [
+        {**row, "task": "mean", "method": "naive", "delay": d, "horizon": max(d, 1)}
+        | {"success_rate": 0.5, "ci95": 0.1, "training_seeds": [0, 1, 2]}
+        for d in delays
+    ]
+    return {
+        "results": results,
+        "config": {"methods": ["naive"], "delays": delays, "tasks": ["goalie"]},
+        "methods": {"naive": {"mode": "naive"}},
+        "corrector_ms_p50": None,
+    }
+
+
+def test_merge_joins_one_run_per_chunk_size_and_refuses_a_point_twice(tmp_path):
+    a, b = _payload(8, [0, 2]), _payload(16, [0, 8])
+    merged = methods_report.merge([a, b], ["h8.json", "h16.json"])
+    assert len(merged["results"]) == 4 and merged["config"]["delays"] == [0, 2, 8]
+    assert [r["file"] for r in merged["runs"]] == ["h8.json", "h16.json"]
+    text = methods_report.tables(merged)
+    assert text.index("H = 8") < text.index("H = 16")
+    h16 = text[text.index("H = 16") :]
+    assert "| method | Δ=0 | Δ=8 |" in h16  # each table its own delays
+    with pytest.raises(ValueError, match="in two inputs"):
+        methods_report.merge([a, a], ["x", "y"])
+    for i, pl in enumerate((a, b)):
+        (tmp_path / f"{i}.json").write_text(json.dumps(pl))
+    out = tmp_path / "m.json"
+    argv = ["merge", str(tmp_path / "0.json"), str(tmp_path / "1.json"), "--out", str(out)]
+    assert methods_report.main(argv) == 0
+    assert json.loads(out.read_text())["results"] == merged["results"]
