@@ -5,6 +5,7 @@ verdict per point."""
 import json
 
 import numpy as np
+import pytest
 
 from tests.evaluate.helpers import tiny_flow_checkpoint
 from tests.fixtures.scaled_reach import SPACE, ScriptedExpert, make
@@ -132,5 +133,22 @@ def test_vlash_eval_runs_an_a2c2_head_as_its_own_method(tmp_path):
     assert cli.main(argv) == 0
     rows = json.loads((out / "eval.json").read_text())["results"]
     by = {r["method"]: r for r in rows if r["task"] != "mean"}
-    assert set(by) == {"naive", "vlash+a2c2"}
-    assert by["vlash+a2c2"]["corrector_ms_p50"] > 0 and by["naive"]["corrector_ms_p50"] is None
+    assert set(by) == {"naive", "vlash_a2c2"}
+    assert by["vlash_a2c2"]["corrector_ms_p50"] > 0 and by["naive"]["corrector_ms_p50"] is None
+
+
+def test_vlash_eval_methods_are_the_registry_s(tmp_path, capsys):
+    """Method names are vlash.bench.methods' (the same as `vlash bench delays`); --help lists
+    the valid ones; an A2C2 method without a head, or with a head of another mode, is refused."""
+    from vlash.evaluate import gym_eval
+
+    assert {"sync", "naive", "vlash", "rtc", "a2c2", "vlash_a2c2"} <= set(gym_eval.EVAL_METHODS)
+    with pytest.raises(SystemExit):
+        gym_eval.main(["--help"])
+    assert "vlash_a2c2: mode vlash" in capsys.readouterr().out.replace("\n", " ").replace("  ", " ")
+    tiny_flow_checkpoint(tmp_path / "ckpt", SPACE, state_dim=4, env_dim=3)
+    base = ["--env", "tests.fixtures.scaled_reach:make", "--policy", str(tmp_path / "ckpt")]
+    for methods, why in ((["bid"], "unknown method 'bid'"), (["a2c2"], "needs an A2C2 head")):
+        with pytest.raises(SystemExit):
+            gym_eval.main([*base, "--methods", *methods])
+        assert why in capsys.readouterr().err

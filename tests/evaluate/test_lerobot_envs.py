@@ -160,7 +160,7 @@ def test_libero_paper_config_parses_to_lerobots_libero_env():
 def test_eval_refuses_what_cannot_run():
     with pytest.raises(ValueError, match="--env.type is required"):
         lerobot_env.parse(["--modes", "sync"])
-    with pytest.raises(ValueError, match="unknown modes"):
+    with pytest.raises(ValueError, match="unknown method .fast."):
         lerobot_env.parse(["--env.type=pusht", "--modes", "fast"])
     with pytest.raises(ValueError, match="cannot run K=4"):
         lerobot_env.points(["naive"], [2], 4, [], 1, 4)

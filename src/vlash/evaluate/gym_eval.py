@@ -11,8 +11,10 @@ gymnasium.vector.SyncVectorEnv through the runtime engine under the simulated cl
 `--success module:fn` (fn(info) -> bool or [n] bools). Panels and outputs are those of
 `vlash bench delays` (`vlash.sim.sweep_report`): `<out>/eval.{csv,json,png}`, a table per panel.
 Each point also reports the roll-forward monitor's worst relative error (`vlash.runtime.monitor`).
-`--corrector DIR` (an A2C2 head, `vlash train a2c2`) adds the method `<its mode>+a2c2`: that
-mode with the head correcting every executed action from the newest observation.
+Methods are names of the shared registry (`vlash.bench.methods`, as in `vlash bench delays`)
+that run on one checkpoint: `EVAL_METHODS`. `--corrector DIR` (an A2C2 head, `vlash train
+a2c2`) is the head of the A2C2 methods (`a2c2`, `vlash_a2c2`, `rtc_train_a2c2`: the one whose
+mode the head was trained for); given alone it adds that method.
 LeRobot's own simulators by their EnvConfig (`vlash eval --env.type=libero|pusht|aloha|...`):
 `vlash.evaluate.lerobot_env`.
 """
@@ -29,11 +31,21 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
+from vlash.bench import methods as _methods
 from vlash.report import machine, write_json
-from vlash.runtime.modes import MODES
 from vlash.sim import sweep_report as _report
 
 DELAYS = (0, 1, 2, 3, 4)
+EVAL_METHODS = tuple(
+    n
+    for n, m in _methods.METHODS.items()
+    if m.estimator == "analytic"
+    and m.rtc_method == "guided"
+    and m.rtc_mask == "soft"
+    and n != "vlash_no_offsets"  # one checkpoint: vlash on a plain one is that ablation
+)
+"""Registry methods that run on the one `--policy` (its variant is the user's checkpoint):
+the analytic roll-forward (or `--estimator`), RTC's guided soft mask."""
 
 
 def resolve_callable(spec: str) -> Callable[..., Any]:
@@ -65,21 +77,23 @@ def env_factory(env: str, kwargs: dict[str, Any], imports: list[str]) -> Callabl
 
 
 def points(
-    modes: list[str], delays: list[int], horizons: list[int], horizon_delay: int, horizon: int
+    methods: list[str], delays: list[int], horizons: list[int], horizon_delay: int, horizon: int
 ) -> list[tuple[str, int, int]]:
-    """Unique (mode, Δ, K) of both panels; sync runs at Δ = 0. Raises on a point that cannot run."""
+    """Unique (method, Δ, K) of both panels; sync runs at Δ = 0. Raises on an unknown method
+    or a point that cannot run."""
     out: list[tuple[str, int, int]] = []
     wanted = [(d, max(d, 1)) for d in delays] + [(horizon_delay, k) for k in horizons]
-    for mode in modes:
+    for name in methods:
+        m = _methods.method(name, EVAL_METHODS)
         for d, k in wanted:
-            d = 0 if mode == "sync" else d
-            kmax = horizon - d if mode in ("naive", "rtc") else horizon
+            d = 0 if m.mode == "sync" else d
+            kmax = m.max_execution_horizon(d, horizon)
             if not 1 <= k <= kmax:
                 raise ValueError(
-                    f"mode {mode} cannot run K={k} at Δ={d} with H={horizon}: valid K: 1..{kmax}"
+                    f"method {name} cannot run K={k} at Δ={d} with H={horizon}: valid K: 1..{kmax}"
                 )
-            if (mode, d, k) not in out:
-                out.append((mode, d, k))
+            if (name, d, k) not in out:
+                out.append((name, d, k))
     return out
 
 
@@ -134,10 +148,11 @@ def evaluate_point(
     task: str,
     estimator: Callable[..., Any] | None = None,
     corrector: Any = None,
+    method: str | None = None,
 ) -> dict[str, Any]:
     """Success of `n` seeded episodes at one (mode, Δ, K). estimator: a user roll-forward
     fn(state, pending, observation) -> state (`FunctionRollForward`); None: the action space's.
-    corrector: an A2C2 head run on top of `mode` (the row's method is `<mode>+a2c2`)."""
+    corrector: an A2C2 head run on top of `mode`. method: the row's name (default `mode`)."""
     import gymnasium as gym
 
     from vlash.runtime.adapters import GymRobot
@@ -163,7 +178,8 @@ def evaluate_point(
     m = tl.metrics()
     return {
         "task": task,
-        "method": mode if corrector is None else f"{mode}+a2c2",
+        "method": method or mode,
+        "mode": mode,
         "delay": delay,
         "horizon": k,
         "success_rate": p,
@@ -194,7 +210,13 @@ def main(argv: list[str] | None = None) -> int:
         "--policy", required=True, help="a vlash checkpoint (output, step or pretrained_model dir)"
     )
     p.add_argument(
-        "--modes", nargs="*", default=["sync", "naive", "vlash"], help=f"of {list(MODES)}"
+        "--methods",
+        "--modes",
+        dest="methods",
+        nargs="*",
+        default=None,
+        help="default: sync naive vlash (+ the head's method with --corrector). Valid: "
+        + _methods.describe(EVAL_METHODS),
     )
     p.add_argument("--delays", nargs="*", type=int, default=list(DELAYS))
     p.add_argument("--horizons", nargs="*", type=int, default=[])
@@ -215,7 +237,8 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument(
         "--corrector",
         default=None,
-        help="an A2C2 head (vlash train a2c2) for --policy: adds the method '<its mode>+a2c2'",
+        help="an A2C2 head (vlash train a2c2) for --policy: the head of the A2C2 methods "
+        "(given alone, it adds the one of its mode)",
     )
     p.add_argument("--out", default="outputs/eval")
     p.add_argument("--json", default=None)
@@ -224,27 +247,41 @@ def main(argv: list[str] | None = None) -> int:
     from vlash.policies import pretrained
 
     try:
-        bad = [m for m in cfg.modes if m not in MODES]
-        if bad:
-            raise ValueError(f"unknown modes {bad}; valid: {list(MODES)}")
+        for name in cfg.methods or []:
+            _methods.method(name, EVAL_METHODS)
         if cfg.n < 1 or any(d < 0 for d in cfg.delays):
             raise ValueError("--n must be >= 1 and delays >= 0")
-        make_env = env_factory(cfg.env, json.loads(cfg.env_kwargs), cfg.imports)
-        policy, meta = pretrained.load(cfg.policy)
-        if "rtc" in cfg.modes and not policy.supports_rtc:
-            raise ValueError(f"{cfg.policy} does not support rtc (guided sampling)")
-        grid = points(cfg.modes, cfg.delays, cfg.horizons, cfg.horizon_delay, meta.horizon)
         head = None
         if cfg.corrector:
             from vlash.policies import a2c2
 
             head = a2c2.load(cfg.corrector)
-            grid += [
-                (f"{m}+a2c2", d, k)
-                for m, d, k in points(
-                    [head.meta.mode], cfg.delays, cfg.horizons, cfg.horizon_delay, meta.horizon
+            own = [n for n in EVAL_METHODS if _methods.METHODS[n].corrector]
+            mine = [n for n in own if _methods.METHODS[n].mode == head.meta.mode]
+            if not mine:
+                raise ValueError(
+                    f"{cfg.corrector} is a head for mode {head.meta.mode}; no A2C2 method "
+                    f"runs that mode (methods with a head: {own})"
                 )
-            ]
+            cfg.methods = cfg.methods or ["sync", "naive", "vlash"]
+            if not any(_methods.METHODS[n].corrector for n in cfg.methods):
+                cfg.methods.append(mine[0])
+        cfg.methods = cfg.methods or ["sync", "naive", "vlash"]
+        for name in cfg.methods:
+            m = _methods.METHODS[name]
+            if m.corrector and head is None:
+                raise ValueError(f"method {name} needs an A2C2 head: --corrector DIR")
+            if m.corrector and head is not None and m.mode != head.meta.mode:
+                raise ValueError(
+                    f"method {name} runs mode {m.mode}; {cfg.corrector} was trained for "
+                    f"{head.meta.mode}"
+                )
+        make_env = env_factory(cfg.env, json.loads(cfg.env_kwargs), cfg.imports)
+        policy, meta = pretrained.load(cfg.policy)
+        modes = {_methods.METHODS[n].mode for n in cfg.methods}
+        if modes & {"rtc"} and not policy.supports_rtc:
+            raise ValueError(f"{cfg.policy} does not support rtc (guided sampling)")
+        grid = points(cfg.methods, cfg.delays, cfg.horizons, cfg.horizon_delay, meta.horizon)
         success_fn = resolve_callable(cfg.success) if cfg.success else None
         estimator = resolve_callable(cfg.estimator) if cfg.estimator else None
         probe = make_env()
@@ -264,7 +301,8 @@ def main(argv: list[str] | None = None) -> int:
     results = []
     methods = list(dict.fromkeys(m for m, _, _ in grid))
     for method, d, k in grid:
-        mode = method.removesuffix("+a2c2")
+        m = _methods.METHODS[method]
+        mode = m.mode
         r = evaluate_point(
             make_env,
             policy,
@@ -278,7 +316,8 @@ def main(argv: list[str] | None = None) -> int:
             robot_kw=robot_kw,
             task=name,
             estimator=estimator,
-            corrector=head if method != mode else None,
+            corrector=head if m.corrector else None,
+            method=method,
         )
         results.append(r)
         print(

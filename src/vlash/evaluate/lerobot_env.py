@@ -31,11 +31,11 @@ from typing import Any
 
 import numpy as np
 
+from vlash.bench import methods as _methods
 from vlash.core import features as _features
 from vlash.core.action_space import ActionSpace
 from vlash.report import machine, table, write_json
 from vlash.runtime.adapters import GymRobot
-from vlash.runtime.modes import MODES
 from vlash.sim import sweep_report as _report
 
 DELAYS = (0, 1, 2, 3, 4)
@@ -165,6 +165,14 @@ def action_space_of(spec: Mapping[str, Any], action_dim: int, state_dim: int) ->
     )
 
 
+def _methods_here() -> tuple[str, ...]:
+    """The registry's methods this command runs: `vlash eval`'s, without an A2C2 head (no
+    `--corrector` here)."""
+    from vlash.evaluate import gym_eval
+
+    return tuple(n for n in gym_eval.EVAL_METHODS if not _methods.METHODS[n].corrector)
+
+
 def points(
     modes: list[str],
     delays: list[int],
@@ -180,10 +188,11 @@ def points(
         return gym_eval.points(modes, delays, horizons, horizon_delay, horizon)
     out = gym_eval.points(modes, [], horizons, horizon_delay, horizon) if horizons else []
     for mode in modes:
+        m = _methods.method(mode, _methods_here())
         for d in delays:
-            d = 0 if mode == "sync" else d
+            d = 0 if m.mode == "sync" else d
             k = execution_horizon
-            kmax = horizon - d if mode in ("naive", "rtc") else horizon
+            kmax = m.max_execution_horizon(d, horizon)
             if not 1 <= k <= kmax:
                 raise ValueError(
                     f"mode {mode} cannot run K={k} at Δ={d} with H={horizon}: valid K: 1..{kmax}"
@@ -363,7 +372,14 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--config", default=None, help="YAML: env (an EnvConfig) + any flag below")
     p.add_argument("--policy.path", dest="policy_path", default=None)
     p.add_argument("--policy.device", dest="policy_device", default=None)
-    p.add_argument("--modes", nargs="*", default=None, help=f"of {list(MODES)}")
+    p.add_argument(
+        "--methods",
+        "--modes",
+        dest="modes",
+        nargs="*",
+        default=None,
+        help=f"registry methods (vlash.bench.methods), of {list(_methods_here())}",
+    )
     p.add_argument("--delays", nargs="*", type=int, default=None)
     p.add_argument("--execution_horizon", "--execution-horizon", type=int, default=None)
     p.add_argument("--horizons", nargs="*", type=int, default=None)
@@ -432,9 +448,8 @@ def parse(argv: list[str]) -> EvalSetup:
     if bad:
         raise ValueError(f"unrecognized arguments: {bad}")
     env = parse_env(rest, env_section)
-    modes = [m for m in settings["modes"] if m not in MODES]
-    if modes:
-        raise ValueError(f"unknown modes {modes}; valid: {list(MODES)}")
+    for name in settings["modes"]:
+        _methods.method(name, _methods_here())
     if settings["n_episodes"] < 1 or any(d < 0 for d in settings["delays"]):
         raise ValueError("--n_episodes must be >= 1 and delays >= 0")
     return EvalSetup(env, settings)
@@ -511,7 +526,7 @@ def main(argv: list[str] | None = None) -> int:
                 envs,
                 policy,
                 meta,
-                mode,
+                _methods.METHODS[mode].mode,
                 d,
                 k,
                 n_episodes=cfg["n_episodes"],
