@@ -4,7 +4,12 @@ rows carrying seeds and budgets, and --help naming every valid method."""
 
 from __future__ import annotations
 
+import contextlib
 import json
+import signal
+import subprocess
+import sys
+import time
 
 import numpy as np
 import pytest
@@ -268,3 +273,54 @@ def test_ship_copies_what_loading_needs_and_the_sweep_runs_on_it(seeds, tmp_path
     assert json.loads(out.read_text())["results"][0]["corrector_steps"] == 20
     with pytest.raises(ValueError, match="no checkpoint"):
         ship.ship(tmp_path / "o", tmp_path / "x")
+
+
+def _children(pid: int) -> list[int]:
+    from pathlib import Path
+
+    out: list[int] = []
+    for task in Path(f"/proc/{pid}/task").glob("*"):
+        with contextlib.suppress(OSError):
+            out += [int(c) for c in (task / "children").read_text().split()]
+    return out
+
+
+def _alive(pid: int) -> bool:
+    from pathlib import Path
+
+    try:
+        stat = Path(f"/proc/{pid}/stat").read_text()
+    except OSError:
+        return False
+    return stat.rsplit(")", 1)[1].split()[0] != "Z"  # a zombie has stopped running
+
+
+@pytest.mark.skipif(not sys.platform.startswith("linux"), reason="reads /proc")
+def test_sigterm_of_the_sweep_leaves_no_worker_running(seeds, tmp_path):
+    """A sweep ended by SIGTERM (a timeout) takes its pool workers with it."""
+    cmd = [sys.executable, "-m", "vlash.cli", "bench", "delays", "--tasks", "goalie", "--methods"]
+    cmd += ["naive", "vlash", "--delays", "0", "1", "2", "3", "4", "--horizons", "--n", "256"]
+    cmd += ["--jobs", "2", "--checkpoints", str(seeds[0]), "--out", str(tmp_path / "o")]
+    proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    try:
+        deadline = time.monotonic() + 120
+        workers: list[int] = []
+        while time.monotonic() < deadline and proc.poll() is None:
+            workers = [c for c in _children(proc.pid) if _alive(c)]
+            if len(workers) >= 2:
+                break
+            time.sleep(0.2)
+        assert len(workers) >= 2, "the pool did not start"
+        partial = tmp_path / "o" / "delays.partial.jsonl"
+        while time.monotonic() < deadline and not (partial.is_file() and partial.stat().st_size):
+            time.sleep(0.2)  # the workers are running points
+        assert partial.stat().st_size
+        proc.send_signal(signal.SIGTERM)
+        proc.wait(timeout=30)
+        deadline = time.monotonic() + 15
+        while time.monotonic() < deadline and any(_alive(w) for w in workers):
+            time.sleep(0.2)
+        assert not [w for w in workers if _alive(w)]
+    finally:
+        if proc.poll() is None:
+            proc.kill()

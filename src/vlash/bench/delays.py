@@ -520,15 +520,46 @@ def policy_caches(
     return [PolicyCache(r, disturbance, action_noise) for r in roots]
 
 
+def _die_with_parent(parent: int) -> None:
+    """Linux: the kernel sends SIGKILL when the parent dies (prctl PR_SET_PDEATHSIG); every
+    platform: a daemon thread exits the process within a second once it is no longer the
+    child of `parent` (the sweep's pid, passed in: it may be gone before this runs)."""
+    import os
+    import signal
+    import sys
+    import threading
+
+    if os.getppid() != parent:
+        os._exit(1)
+    if sys.platform.startswith("linux"):
+        import contextlib
+        import ctypes
+
+        with contextlib.suppress(OSError, AttributeError):  # the watcher still covers it
+            ctypes.CDLL(None, use_errno=True).prctl(1, int(signal.SIGKILL))  # PR_SET_PDEATHSIG
+
+    def watch() -> None:
+        while os.getppid() == parent:
+            time.sleep(1.0)
+        os._exit(1)
+
+    threading.Thread(target=watch, name="die-with-parent", daemon=True).start()
+
+
 def _init_worker(
     checkpoints: list[str] | None,
     disturbance: float,
     action_noise: float | Mapping[str, float] = 0.0,
+    parent: int | None = None,
 ) -> None:
-    """Per process: one torch thread, one policy cache per checkpoint set."""
+    """Per process: one torch thread, one policy cache per checkpoint set; the worker ends
+    itself when the sweep's process is gone (a SIGTERM or kill -9 of the parent leaves no
+    orphan burning CPU)."""
     import torch
 
     global _WORKER_POLICIES
+    if parent is not None:
+        _die_with_parent(parent)
     torch.set_num_threads(1)
     _WORKER_POLICIES = policy_caches(checkpoints, disturbance, action_noise)
 
@@ -1018,13 +1049,14 @@ def main(argv: list[str] | None = None) -> int:
             bar.update()
     else:
         import multiprocessing as mp
+        import os
         from concurrent.futures import ProcessPoolExecutor
 
         with ProcessPoolExecutor(
             cfg.jobs,
             mp_context=mp.get_context("spawn"),
             initializer=_init_worker,
-            initargs=(cfg.checkpoints, cfg.disturbance, cfg.action_noise),
+            initargs=(cfg.checkpoints, cfg.disturbance, cfg.action_noise, os.getpid()),
         ) as pool:
             futures = [pool.submit(_point, item, cfg.n, cfg.seed) for item in items]
             for fut in futures:
