@@ -225,7 +225,7 @@ def test_study_runs_on_the_shipped_checkpoints(tmp_path):
     assert data["corrector_ms_p50"] > 0
 
 
-def test_chunk_size_and_dmax_are_training_settings(tmp_path, capsys):
+def test_chunk_size_and_dmax_are_training_settings(seeds, tmp_path, capsys):
     """--horizon / --max-offset: H and d_max for the offsets, training-time RTC and the heads;
     a cached checkpoint of another H is refused, not silently reused."""
     from vlash.policies import a2c2, pretrained
@@ -246,6 +246,30 @@ def test_chunk_size_and_dmax_are_training_settings(tmp_path, capsys):
     assert "chunk H=12, not 8" in capsys.readouterr().err
     with pytest.raises(SystemExit):
         delays_train.main([*TINY, "--horizon", "8", "--max-offset", "8", "--out", str(tmp_path)])
+    # the sweep runs at the checkpoints' H (rtc timing at Δ = 6, K = 6 needs H >= 12) ...
+    out = tmp_path / "h12.json"
+    sweep = [
+        "--tasks",
+        "goalie",
+        "--methods",
+        "rtc_train",
+        "--delays",
+        "6",
+        "--horizons",
+        "--n",
+        "2",
+    ]
+    sweep += ["--jobs", "1", "--out", str(tmp_path / "o"), "--checkpoints", str(tmp_path)]
+    assert delays.main([*sweep, "--json", str(out)]) == 0
+    data = json.loads(out.read_text())
+    assert data["config"]["H"] == 12 and {r["chunk"] for r in data["results"]} == {12}
+    # ... and one sweep never mixes two chunk sizes
+    capsys.readouterr()
+    with pytest.raises(SystemExit):
+        mixed = ["--tasks", "goalie", "--methods", "vlash", "--delays", "2", "--horizons"]
+        mixed += ["--n", "2", "--jobs", "1", "--out", str(tmp_path / "o2"), "--checkpoints"]
+        delays.main([*mixed, str(tmp_path), str(seeds[0])])
+    assert "two chunk sizes" in capsys.readouterr().err
 
 
 def test_ship_copies_what_loading_needs_and_the_sweep_runs_on_it(seeds, tmp_path):

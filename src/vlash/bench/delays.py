@@ -152,21 +152,22 @@ def grid(
     horizons: list[int],
     horizon_delay: int,
     rtc_s_sweep: bool = False,
+    horizon: int = HORIZON,
 ) -> list[tuple[str, int, int]]:
-    """Unique (method, Δ, K) points of both panels. Sync always runs at Δ = 0 with the
-    panel's K. `rtc_s_sweep`: naive and the rtc-mode methods also run `s_sweep(delays)`.
-    Raises if a point cannot run, listing the valid K."""
+    """Unique (method, Δ, K) points of both panels at chunk size `horizon`. Sync always runs
+    at Δ = 0 with the panel's K. `rtc_s_sweep`: naive and the rtc-mode methods also run
+    `s_sweep(delays)`. Raises if a point cannot run, listing the valid K."""
     points: list[tuple[str, int, int]] = []
     wanted = [(d, max(d, 1)) for d in delays] + [(horizon_delay, k) for k in horizons]
     for name in methods:
         m = method(name)
-        extra = s_sweep(delays) if rtc_s_sweep and m.mode in S_SWEEP_MODES else []
+        extra = s_sweep(delays, horizon) if rtc_s_sweep and m.mode in S_SWEEP_MODES else []
         for d, k in wanted + extra:
             d = 0 if m.mode == "sync" else d
-            kmax = m.max_execution_horizon(d, HORIZON)
+            kmax = m.max_execution_horizon(d, horizon)
             if not 1 <= k <= kmax:
                 raise ValueError(
-                    f"method {name} cannot run K={k} at Δ={d} with H={HORIZON}: "
+                    f"method {name} cannot run K={k} at Δ={d} with H={horizon}: "
                     f"valid K: 1..{kmax} (K <= H - Δ for naive/rtc/bid, K <= H otherwise)"
                 )
             if (name, d, k) not in points:
@@ -450,7 +451,7 @@ def evaluate_point(
     if corrector is not None:
         extra["corrector"] = corrector
     lm = setting.latency_model if m.mode != "sync" else "fixed"
-    draws = _latency.sampler(lm, delay, seed, HORIZON)
+    draws = _latency.sampler(lm, delay, seed, int(meta.horizon))
     if draws is not None:
         extra["delay_sampler"] = draws
     start, cpu = time.perf_counter(), time.process_time()
@@ -615,8 +616,8 @@ def plot(
         methods,
         delays=cfg.delays,
         horizon_delay=cfg.horizon_delay,
-        max_horizon=HORIZON,
-        title=f"vlash bench delays: {axes}H={HORIZON}, {cfg.n} rollouts per point, 95% CI bands",
+        max_horizon=cfg.chunk,
+        title=f"vlash bench delays: {axes}H={cfg.chunk}, {cfg.n} rollouts per point, 95% CI bands",
         sync=_sync(methods),
         where=where,
     )
@@ -682,7 +683,8 @@ STUDY: dict[str, Any] = {
     "steps": 2000,
     "chunks": {
         8: {"max_offset": 4, "delays": [0, 1, 2, 3, 4]},
-        16: {"max_offset": 8, "delays": [0, 2, 4, 6, 8]},
+        # variable latency is measured at H = 8; the longer chunks at a fixed Δ (CPU time)
+        16: {"max_offset": 8, "delays": [0, 2, 4, 6, 8], "latency_models": ["fixed"]},
     },
 }
 """The comparison's protocol: the dynamics suite (inertia, acceleration limit, state [q, q̇]),
@@ -708,13 +710,44 @@ def study_defaults(cfg: argparse.Namespace, default_delays: list[int]) -> None:
     cfg.suites = cfg.suites or ["dynamics"]
     cfg.action_kinds = cfg.action_kinds or ["delta"]
     cfg.action_noise = cfg.action_noise or ["dynamics=0.1"]
-    cfg.latency_models = cfg.latency_models or list(STUDY["latency_models"])
+    chunk = STUDY["chunks"][cfg.study]
+    cfg.latency_models = cfg.latency_models or list(
+        chunk.get("latency_models", STUDY["latency_models"])
+    )
     cfg.n = cfg.n or (STUDY["quick_n"] if cfg.quick else STUDY["n"])
     if cfg.horizons is None:
         cfg.horizons = []
     if cfg.delays == default_delays:
         delays = STUDY["chunks"][cfg.study]["delays"]
         cfg.delays = delays[::2] if cfg.quick else list(delays)
+
+
+def sweep_chunk(
+    caches: list[PolicyCache],
+    settings: list[Setting],
+    tasks: list[str],
+    methods: list[str],
+    skipped: Mapping[tuple[str, str], str],
+) -> int:
+    """The chunk size H every checkpoint of the sweep shares (ValueError naming two that
+    differ: one sweep compares methods at one H; run one sweep per H)."""
+    from vlash.policies import pretrained
+
+    seen: dict[int, Path] = {}
+    for cache in caches:
+        for st in settings:
+            for t in tasks:
+                for name in methods:
+                    if (st.tag, name) in skipped:
+                        continue
+                    path = cache.find(t, method(name).variant, st)
+                    seen.setdefault(pretrained.read_meta(path).horizon, path)
+    if len(seen) > 1:
+        (h1, p1), (h2, p2) = list(seen.items())[:2]
+        raise ValueError(
+            f"checkpoints of two chunk sizes in one sweep: {p1} (H={h1}), {p2} (H={h2})"
+        )
+    return next(iter(seen), HORIZON)
 
 
 def corrector_cost(
@@ -911,7 +944,6 @@ def main(argv: list[str] | None = None) -> int:
         cfg.action_noise = parse_action_noise(cfg.action_noise)
         if cfg.disturbance < 0 or min(cfg.action_noise.values()) < 0:
             raise ValueError("--disturbance and --action-noise must be >= 0")
-        points = grid(methods, cfg.delays, cfg.horizons, cfg.horizon_delay, cfg.rtc_s_sweep)
         caches = policy_caches(cfg.checkpoints, cfg.disturbance, cfg.action_noise)
         policies = caches[0]
         skipped: dict[tuple[str, str], str] = {}
@@ -964,6 +996,10 @@ def main(argv: list[str] | None = None) -> int:
                 f"{count} checkpoint(s) missing under {roots} (A2C2 heads counted); train them with "
                 "(checkpoints already there are reused):\n  " + "\n  ".join(commands)
             )
+        cfg.chunk = sweep_chunk(caches, settings, tasks, methods, skipped)
+        points = grid(
+            methods, cfg.delays, cfg.horizons, cfg.horizon_delay, cfg.rtc_s_sweep, cfg.chunk
+        )
         for st in settings:
             for t in tasks:
                 for name in methods:
@@ -1122,7 +1158,7 @@ def main(argv: list[str] | None = None) -> int:
             "seed": cfg.seed,
             "disturbance": cfg.disturbance,
             "action_noise": {st: cfg.action_noise[st] for st in cfg.suites},
-            "H": HORIZON,
+            "H": cfg.chunk,
             "suites": cfg.suites,
             "action_kinds": cfg.action_kinds,
             "observations": cfg.observations,
@@ -1161,7 +1197,7 @@ def main(argv: list[str] | None = None) -> int:
             methods,
             delays=cfg.delays,
             horizon_delay=cfg.horizon_delay,
-            max_horizon=HORIZON,
+            max_horizon=cfg.chunk,
             sync=sync,
             where=where,
         ):
@@ -1177,7 +1213,7 @@ def main(argv: list[str] | None = None) -> int:
         if cfg.rtc_s_sweep:
             for name in methods:
                 sweep = _report.s_sweep_table(
-                    everything, name, delays=cfg.delays, max_horizon=HORIZON, where=where
+                    everything, name, delays=cfg.delays, max_horizon=cfg.chunk, where=where
                 )
                 if sweep is not None and METHODS[name].mode in S_SWEEP_MODES:
                     print(f"\n{head}, {name} success vs execution horizon s (PI's sweep):")
