@@ -297,6 +297,8 @@ def test_ship_copies_what_loading_needs_and_the_sweep_runs_on_it(seeds, tmp_path
     assert json.loads(out.read_text())["results"][0]["corrector_steps"] == 20
     with pytest.raises(ValueError, match="no checkpoint"):
         ship.ship(tmp_path / "o", tmp_path / "x")
+    assert ship.main([str(seeds[1]), str(tmp_path / "cli")]) == 0  # the command line
+    assert (tmp_path / "cli" / "goalie-delta-plain-a2c2-naive" / a2c2.WEIGHTS).is_file()
 
 
 def _children(pid: int) -> list[int]:

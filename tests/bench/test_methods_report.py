@@ -77,7 +77,7 @@ def _payload(chunk: int, delays: list[int]) -> dict:
     }
 
 
-def test_merge_joins_one_run_per_chunk_size_and_refuses_a_point_twice(tmp_path):
+def test_merge_joins_one_run_per_chunk_size_and_refuses_a_point_twice(tmp_path, capsys):
     a, b = _payload(8, [0, 2]), _payload(16, [0, 8])
     merged = methods_report.merge([a, b], ["h8.json", "h16.json"])
     assert len(merged["results"]) == 4 and merged["config"]["delays"] == [0, 2, 8]
@@ -94,3 +94,5 @@ def test_merge_joins_one_run_per_chunk_size_and_refuses_a_point_twice(tmp_path):
     argv = ["merge", str(tmp_path / "0.json"), str(tmp_path / "1.json"), "--out", str(out)]
     assert methods_report.main(argv) == 0
     assert json.loads(out.read_text())["results"] == merged["results"]
+    assert methods_report.main([str(out)]) == 0
+    assert capsys.readouterr().out.endswith(text)

@@ -652,7 +652,7 @@ def summary(results: list[dict], cfg, setting: Setting | None = None) -> dict[st
 
 def _pooled_ms(rows: list[dict], key: str) -> float | None:
     """The median of a per-point corrector timing over the points that ran a head (batched
-    over the point's envs: `python -m vlash.bench.corrector_cost` measures batch 1)."""
+    over the point's envs: the JSON's top-level corrector_ms_p50/p99 is batch 1, `a2c2.time_per_tick`)."""
     vals = [r[key] for r in rows if r.get(key) is not None]
     return float(np.median(vals)) if vals else None
 
