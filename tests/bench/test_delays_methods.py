@@ -185,13 +185,15 @@ def test_a2c2_sweep_pools_training_seeds_and_records_budgets(seeds, tmp_path, ca
     assert all(r["delay_max"] == 0 for r in var if r["method"] == "sync")  # sync: no latency
 
 
-def test_study_runs_on_the_shipped_checkpoints(tmp_path):
-    """`--study` on a fresh clone: the shipped three training seeds' checkpoints and heads,
-    pooled, every row carrying the equal budgets."""
+@pytest.mark.parametrize("chunk, delay", [(8, 2), (16, 8)])
+def test_study_runs_on_the_shipped_checkpoints(chunk, delay, tmp_path):
+    """`--study H` on a fresh clone: the shipped three training seeds' checkpoints and heads,
+    pooled, every row carrying the equal budgets and its chunk size."""
     out = tmp_path / "study.json"
     rc = delays.main(
         [
             "--study",
+            str(chunk),
             "--quick",
             "--tasks",
             "goalie",
@@ -199,7 +201,7 @@ def test_study_runs_on_the_shipped_checkpoints(tmp_path):
             "naive",
             "a2c2",
             "--delays",
-            "2",
+            str(delay),
             "--n",
             "2",
             "--latency-models",
@@ -219,7 +221,7 @@ def test_study_runs_on_the_shipped_checkpoints(tmp_path):
     for r in rows:
         assert r["suite"] == "dynamics" and r["action_kind"] == "delta"
         assert r["training_seeds"] == list(delays.STUDY["seeds"]) and r["n"] == 6
-        assert r["train_steps"] == delays.STUDY["steps"]
+        assert r["train_steps"] == delays.STUDY["steps"] and r["chunk"] == chunk
     a2c2_row = next(r for r in rows if r["method"] == "a2c2")
     assert a2c2_row["corrector_steps"] == delays_train.CORRECTOR_STEPS
     assert data["corrector_ms_p50"] > 0
