@@ -14,7 +14,8 @@ import time
 import numpy as np
 import pytest
 
-from vlash.bench import delays, delays_train, methods
+from vlash.bench import delays, delays_train
+from vlash.runtime import methods
 from vlash.sim.tasks.base import ArmTask
 
 TINY = [

@@ -17,9 +17,13 @@ def test_unit_less_absolute_holds_the_measured_state():
 def test_units_scale_and_hold_values_are_respected():
     space = ActionSpace.absolute(3, effort=(2,), scale=(0.5, 2.0, 1.0), hold=(None, None, -1.0))
     state = np.array([[0.3, 0.4, 7.0]])
-    first = space.hold_action(state, None, at_state=True)  # before any command: the gripper's neutral value
+    first = space.hold_action(
+        state, None, at_state=True
+    )  # before any command: the gripper's neutral value
     np.testing.assert_allclose(first, [[0.6, 0.2, -1.0]])
-    later = space.hold_action(state, np.array([[9.0, 9.0, 0.25]]), at_state=True)  # the last effort kept
+    later = space.hold_action(
+        state, np.array([[9.0, 9.0, 0.25]]), at_state=True
+    )  # the last effort kept
     np.testing.assert_allclose(later, [[0.6, 0.2, 0.25]])
 
 

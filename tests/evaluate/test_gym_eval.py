@@ -138,7 +138,7 @@ def test_vlash_eval_runs_an_a2c2_head_as_its_own_method(tmp_path):
 
 
 def test_vlash_eval_methods_are_the_registry_s(tmp_path, capsys):
-    """Method names are vlash.bench.methods' (the same as `vlash bench delays`); --help lists
+    """Method names are vlash.runtime.methods' (the same as `vlash bench delays`); --help lists
     the valid ones; an A2C2 method without a head, or with a head of another mode, is refused."""
     from vlash.evaluate import gym_eval
 

@@ -61,7 +61,6 @@ from typing import Any
 
 import numpy as np
 
-from vlash.bench import methods as _methods
 from vlash.bench.delays_train import (
     ACTION_KINDS,
     OBSERVATIONS,
@@ -70,8 +69,9 @@ from vlash.bench.delays_train import (
     ObservationKind,
     Suite,
 )
-from vlash.bench.methods import Method
 from vlash.report import machine, write_json
+from vlash.runtime import methods as _methods
+from vlash.runtime.methods import Method
 from vlash.runtime.modes import ModeName
 from vlash.sim import sweep_report as _report
 from vlash.sim.latency import LATENCY_MODELS, LatencyModel
@@ -88,7 +88,7 @@ HORIZON_PANEL_DELAY = 1
 SWEEP_METHODS: tuple[str, ...] = tuple(
     n for n, m in _methods.METHODS.items() if m.estimator != "lag"
 )
-"""Every method of the registry (`vlash.bench.methods`) this sweep can run (the servo-lag
+"""Every method of the registry (`vlash.runtime.methods`) this sweep can run (the servo-lag
 roll-forward belongs to the manipulation suite)."""
 METHODS: dict[str, Method] = {n: _methods.METHODS[n] for n in SWEEP_METHODS}
 

@@ -19,7 +19,7 @@ every tick, at disturbance `--disturbance`, default `DISTURBANCE`), in two varia
     offsets_rtc_train  both at once: state s_t+d, the same chunk a_t.. with its first d
                        actions clean, d ~ U{0..4} (method vlash_rtc_train)
 
-A2C2 correction heads (`--correctors`, method names of `vlash.bench.methods` with a head:
+A2C2 correction heads (`--correctors`, method names of `vlash.runtime.methods` with a head:
 a2c2, vlash_a2c2, rtc_train_a2c2) are trained on their method's base checkpoint for its mode
 (`vlash.training.a2c2`, the base frozen) into `corrector_dir`: `<checkpoint dir>-a2c2-<mode>`.
 
@@ -133,8 +133,8 @@ def train_corrector(
 ) -> Path:
     """Train (or reuse) the A2C2 head of method `method_name` (its base checkpoint must
     exist) on `task_name`; returns its directory."""
-    from vlash.bench import methods as _methods
     from vlash.policies import a2c2 as _a2c2
+    from vlash.runtime import methods as _methods
     from vlash.training import a2c2 as _a2c2_train
 
     m = _methods.METHODS.get(method_name)

@@ -59,9 +59,9 @@ from typing import Any
 
 import numpy as np
 
-from vlash.bench import methods as _methods
-from vlash.bench.methods import Method
 from vlash.report import machine, table, write_json
+from vlash.runtime import methods as _methods
+from vlash.runtime.methods import Method
 
 TASKS = ("pick_place", "stack", "sort")
 DELAYS = (0, 1, 2, 3)
@@ -79,7 +79,7 @@ DEFAULT_OUT = Path("outputs/manip")
 
 
 MANIP_METHODS = ("sync", "naive", "rtc", "vlash", "vlash_no_offsets", "vlash_lag")
-"""The registry's methods this suite runs (`vlash.bench.methods`; vlash_lag: the roll-forward
+"""The registry's methods this suite runs (`vlash.runtime.methods`; vlash_lag: the roll-forward
 models the servos' lag, `SERVO_GAIN`, instead of taking the last pending target as the
 state). A2C2 heads read observation vectors: the camera-only manipulation policies have none."""
 METHODS: dict[str, Method] = {n: _methods.METHODS[n] for n in MANIP_METHODS}

@@ -11,7 +11,7 @@ gymnasium.vector.SyncVectorEnv through the runtime engine under the simulated cl
 `--success module:fn` (fn(info) -> bool or [n] bools). Panels and outputs are those of
 `vlash bench delays` (`vlash.sim.sweep_report`): `<out>/eval.{csv,json,png}`, a table per panel.
 Each point also reports the roll-forward monitor's worst relative error (`vlash.runtime.monitor`).
-Methods are names of the shared registry (`vlash.bench.methods`, as in `vlash bench delays`)
+Methods are names of the shared registry (`vlash.runtime.methods`, as in `vlash bench delays`)
 that run on one checkpoint: `EVAL_METHODS`. `--corrector DIR` (an A2C2 head, `vlash train
 a2c2`) is the head of the A2C2 methods (`a2c2`, `vlash_a2c2`, `rtc_train_a2c2`: the one whose
 mode the head was trained for); given alone it adds that method.
@@ -31,8 +31,8 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
-from vlash.bench import methods as _methods
 from vlash.report import machine, write_json
+from vlash.runtime import methods as _methods
 from vlash.sim import sweep_report as _report
 
 DELAYS = (0, 1, 2, 3, 4)

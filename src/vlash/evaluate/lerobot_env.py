@@ -31,10 +31,10 @@ from typing import Any
 
 import numpy as np
 
-from vlash.bench import methods as _methods
 from vlash.core import features as _features
 from vlash.core.action_space import ActionSpace
 from vlash.report import machine, table, write_json
+from vlash.runtime import methods as _methods
 from vlash.runtime.adapters import GymRobot
 from vlash.sim import sweep_report as _report
 
@@ -378,7 +378,7 @@ def _parser() -> argparse.ArgumentParser:
         dest="modes",
         nargs="*",
         default=None,
-        help=f"registry methods (vlash.bench.methods), of {list(_methods_here())}",
+        help=f"registry methods (vlash.runtime.methods), of {list(_methods_here())}",
     )
     p.add_argument("--delays", nargs="*", type=int, default=None)
     p.add_argument("--execution_horizon", "--execution-horizon", type=int, default=None)

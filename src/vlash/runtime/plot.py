@@ -39,9 +39,7 @@ def plot_timelines(
         ticks = np.asarray(tl.ticks)
         states = tl.state_array()[:, env, dim] if tl.states else np.zeros(len(ticks))
         ax.plot(ticks, states, color="0.3", lw=1.2, label="robot state")
-        acts = np.asarray(
-            [np.nan if a is None else a[env, dim] for a in tl.actions], dtype=float
-        )
+        acts = np.asarray([np.nan if a is None else a[env, dim] for a in tl.actions], dtype=float)
         cids = np.asarray(tl.chunk_ids)
         for cid in np.unique(cids[cids >= 0]):
             m = cids == cid
