@@ -8,7 +8,7 @@ from pathlib import Path
 
 import pytest
 
-from vlash.runtime import methods_report
+from vlash.bench import methods_report
 
 ROOT = Path(__file__).resolve().parents[2]
 RESULTS = ROOT / "docs" / "results" / "bench_methods.json"
