@@ -80,7 +80,8 @@ def test_vlash_eval_cli_writes_table_json_and_plot(tmp_path, capsys):
     rows = [r for r in data["results"] if r["task"] != "mean"]
     assert {(r["method"], r["delay"], r["horizon"]) for r in rows} == {
         ("sync", 0, 1),
-        ("sync", 0, 2),
+        ("sync", 2, 2),
+        ("sync", 1, 2),
         ("naive", 0, 1),
         ("naive", 2, 2),
         ("naive", 1, 2),

@@ -57,10 +57,12 @@ def test_pusht_diffusion_timeline_per_mode(pusht_diffusion):
         (mode, d): lerobot_env.evaluate_point(
             envs, policy, meta, mode, d, 2, n_episodes=2, seed=0, max_steps=8
         )
-        for mode, d in (("sync", 0), ("naive", 2), ("vlash", 2))
+        for mode, d in (("sync", 0), ("sync", 2), ("naive", 2), ("vlash", 2))
     }
     tl = {key: r.timelines[0] for key, r in runs.items()}
     assert tl["sync", 0].executed() == ticks("0:0 0:1 1:0 1:1 2:0 2:1 3:0 3:1")
+    # sync under delay: every chunk from its first action, the robot holding while it waits
+    assert tl["sync", 2].executed() == ticks("-- -- 0:0 0:1 -- -- 1:0 1:1")
     assert tl["naive", 2].executed() == ticks("-- -- 0:2 0:3 1:2 1:3 2:2 2:3")
     assert tl["vlash", 2].executed() == ticks("-- -- 0:0 0:1 1:0 1:1 2:0 2:1")
     assert [r.pending for r in tl["vlash", 2].inferences][:2] == [0, 2]
@@ -125,6 +127,7 @@ def test_vlash_eval_cli_on_pusht_writes_table_json_and_plot(pusht_diffusion, tmp
     rows = [r for r in data["results"] if r["task"] == "pusht"]
     assert {(r["method"], r["delay"], r["horizon"]) for r in rows} == {
         ("sync", 0, 2),
+        ("sync", 1, 2),
         ("vlash", 0, 2),
         ("vlash", 1, 2),
     }
@@ -149,7 +152,7 @@ def test_libero_paper_config_parses_to_lerobots_libero_env():
     space = lerobot_env.action_space_of(cfg["action_space"], 7, 8)
     assert space.kinds[:6] == ("delta",) * 6 and space.state_source[6:] == (None, None)
     grid = lerobot_env.points(cfg["modes"], cfg["delays"], 5, [], 1, 50)
-    assert grid == [("sync", 0, 5)] + [("vlash", d, 5) for d in range(5)]
+    assert grid == [("sync", d, 5) for d in range(5)] + [("vlash", d, 5) for d in range(5)]
     # the command line overrides the file, --env.* included
     setup = lerobot_env.parse(
         ["--config", str(config), "--env.task=libero_10", "--delays", "0", "3"]

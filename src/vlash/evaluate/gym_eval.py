@@ -79,14 +79,14 @@ def env_factory(env: str, kwargs: dict[str, Any], imports: list[str]) -> Callabl
 def points(
     methods: list[str], delays: list[int], horizons: list[int], horizon_delay: int, horizon: int
 ) -> list[tuple[str, int, int]]:
-    """Unique (method, Δ, K) of both panels; sync runs at Δ = 0. Raises on an unknown method
-    or a point that cannot run."""
+    """Unique (method, Δ, K) of both panels. Sync runs at every Δ too: the robot holds for
+    the Δ ticks of each inference, so delay costs it time, not alignment. Raises on an
+    unknown method or a point that cannot run."""
     out: list[tuple[str, int, int]] = []
     wanted = [(d, max(d, 1)) for d in delays] + [(horizon_delay, k) for k in horizons]
     for name in methods:
         m = _methods.method(name, EVAL_METHODS)
         for d, k in wanted:
-            d = 0 if m.mode == "sync" else d
             kmax = m.max_execution_horizon(d, horizon)
             if not 1 <= k <= kmax:
                 raise ValueError(
@@ -349,6 +349,7 @@ def main(argv: list[str] | None = None) -> int:
         [name],
         methods,
         title=f"vlash eval {name}: H={meta.horizon}, {cfg.n} episodes per point, 95% CI bands",
+        sync=(),  # sync ran at every Δ: each row shows its own
         **panels,
     )
     env_steps = sum(r["env_steps"] for r in results)
@@ -366,7 +367,7 @@ def main(argv: list[str] | None = None) -> int:
     write_json(out / "eval.json", payload)
     if cfg.json:
         write_json(cfg.json, payload)
-    for panel, text in _report.panel_tables(everything, methods, task=name, **panels):
+    for panel, text in _report.panel_tables(everything, methods, task=name, sync=(), **panels):
         print(f"\n{name}, panel {panel}, n={cfg.n}:")
         print(text)
     print(f"\n{env_steps / max(wall, 1e-9):.0f} env steps/s, wall {wall:.1f} s")

@@ -189,8 +189,7 @@ def points(
     out = gym_eval.points(modes, [], horizons, horizon_delay, horizon) if horizons else []
     for mode in modes:
         m = _methods.method(mode, _methods_here())
-        for d in delays:
-            d = 0 if m.mode == "sync" else d
+        for d in delays:  # sync too: it holds for the Δ ticks of each inference
             k = execution_horizon
             kmax = m.max_execution_horizon(d, horizon)
             if not 1 <= k <= kmax:
@@ -324,7 +323,7 @@ def fixed_k_table(results: list[dict], methods: list[str], k: int, task: str = "
     for d in sorted({r["delay"] for r in results if r["horizon"] == k}):
         row: dict[str, Any] = {"Δ": d, "K": k}
         for name in methods:
-            r = _report.lookup(results, task, name, d, k, sync=name == "sync")
+            r = _report.lookup(results, task, name, d, k)
             row[name] = None if r is None else r["success_rate"]
         rows.append(row)
     return table(rows, [("Δ", "Δ"), ("K", "K")] + [(m, m) for m in methods])
@@ -345,9 +344,7 @@ def fixed_k_plot(
     for j, task in enumerate(cols):
         ax = axes[0][j]
         for name in methods:
-            pts = [
-                (d, _report.lookup(results, task, name, d, k, sync=name == "sync")) for d in delays
-            ]
+            pts = [(d, _report.lookup(results, task, name, d, k)) for d in delays]
             found = [(d, r) for d, r in pts if r is not None]
             if not found:
                 continue

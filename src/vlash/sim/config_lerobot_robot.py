@@ -9,6 +9,7 @@ It lives in its own ``config_*`` module, as LeRobot's plugins do, so that LeRobo
 from __future__ import annotations
 
 from dataclasses import dataclass
+from pathlib import Path
 
 from lerobot.robots.config import RobotConfig
 
@@ -35,6 +36,9 @@ class VlashSimRobotConfig(RobotConfig):
     """Fault knob: every N-th observation (from the N-th on) has no camera frame; 0: never."""
     drop_frames_for: int = 1
     """Fault knob: how many consecutive observations miss their frame each time."""
+    action_log: Path | None = None
+    """A JSON-lines file that gets every action the robot executes, one line each (appended;
+    e.g. to check that ``lerobot-replay`` sent a recording's actions exactly)."""
 
     def __post_init__(self) -> None:
         super().__post_init__()

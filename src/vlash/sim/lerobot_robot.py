@@ -7,6 +7,10 @@ are), observed through its joint positions and a rendered camera in which the ar
 task's objects are drawn. Each `send_action` advances the world one control period, so a
 run in which nothing is sent (a dry run) leaves the arm where it is.
 
+The rendered view is also a LeRobot `Camera` (``robot.cameras``), as LeRobot's recorder
+expects of a robot with images. ``action_log`` writes every executed action to a file, for
+tools that run the robot in a process of their own (``lerobot-replay``).
+
 Fault knobs (for tests of the deploy path): ``drop_frames_every`` / ``drop_frames_for``
 make some observations miss their camera frame, as a USB camera that times out does.
 """
@@ -14,9 +18,12 @@ make some observations miss their camera frame, as a USB camera that times out d
 from __future__ import annotations
 
 import dataclasses
-from typing import Any, ClassVar
+import json
+from typing import IO, Any, ClassVar
 
 import numpy as np
+from lerobot.cameras.camera import Camera
+from lerobot.cameras.configs import CameraConfig
 from lerobot.robots.robot import Robot
 from lerobot.utils.errors import DeviceAlreadyConnectedError, DeviceNotConnectedError
 
@@ -25,6 +32,44 @@ from vlash.sim.config_lerobot_robot import JOINTS, VlashSimRobotConfig
 
 EPISODE_STEPS = 10**9
 """A robot has no episodes: the task's world runs until the robot is disconnected."""
+
+
+@dataclasses.dataclass(kw_only=True)
+class SimCameraConfig(CameraConfig):
+    """The rendered view's size and rate (not in LeRobot's camera registry: it needs a task)."""
+
+
+class SimCamera(Camera):
+    """The task's rendered view as a LeRobot camera: each read renders the world now."""
+
+    def __init__(self, robot: VlashSimRobot):
+        cfg = robot.config
+        size = cfg.image_size
+        super().__init__(SimCameraConfig(fps=round(cfg.fps), width=size, height=size))
+        self._robot = robot
+
+    @property
+    def is_connected(self) -> bool:
+        return self._robot.is_connected
+
+    @staticmethod
+    def find_cameras() -> list[dict[str, Any]]:
+        return []  # nothing to discover: the camera exists only inside a VlashSimRobot
+
+    def connect(self, warmup: bool = True) -> None:
+        pass  # connected with its robot
+
+    def read(self) -> np.ndarray:
+        return self._robot._connected_task().render()[0]
+
+    def async_read(self, timeout_ms: float = 200) -> np.ndarray:
+        return self.read()  # rendering is synchronous: a frame is always new
+
+    def read_latest(self, max_age_ms: int = 500) -> np.ndarray:
+        return self.read()
+
+    def disconnect(self) -> None:
+        pass
 
 
 class VlashSimRobot(Robot):
@@ -52,6 +97,8 @@ class VlashSimRobot(Robot):
         """The joint positions of the last observation read."""
         self.initial_joints: dict[str, float] = {}
         """The joint positions of the first observation read after connecting."""
+        self.cameras: dict[str, Camera] = {config.camera: SimCamera(self)}
+        self._action_log: IO[str] | None = None
 
     # ---- features -----------------------------------------------------------------------
     @property
@@ -95,6 +142,8 @@ class VlashSimRobot(Robot):
         self.sent = []
         self.initial_joints = {}
         self.connects += 1
+        if cfg.action_log is not None:
+            self._action_log = open(cfg.action_log, "a", encoding="utf-8")  # noqa: SIM115
 
     def calibrate(self) -> None:
         pass
@@ -107,6 +156,9 @@ class VlashSimRobot(Robot):
             raise DeviceNotConnectedError(f"{self} is not connected")
         self._task = None
         self.disconnects += 1
+        if self._action_log is not None:
+            self._action_log.close()
+            self._action_log = None
 
     # ---- I/O ----------------------------------------------------------------------------
     def _connected_task(self) -> _tasks.ArmTask:
@@ -128,7 +180,7 @@ class VlashSimRobot(Robot):
         if self._frame_dropped():
             self.dropped_frames += 1
         else:
-            obs[self.config.camera] = task.render()[0]
+            obs[self.config.camera] = self.cameras[self.config.camera].read()
         return obs
 
     def send_action(self, action: dict[str, Any]) -> dict[str, Any]:
@@ -140,6 +192,9 @@ class VlashSimRobot(Robot):
         task.send_action(target)
         sent = {m: float(v) for m, v in zip(self._motors, target[0], strict=True)}
         self.sent.append(sent)
+        if self._action_log is not None:
+            self._action_log.write(json.dumps(sent) + "\n")
+            self._action_log.flush()  # a tool that is killed still leaves what it executed
         return sent
 
     @property

@@ -1,0 +1,230 @@
+"""vlash's LeRobot devices by LeRobot's own plugin rules, through LeRobot's own CLIs.
+
+LeRobot 0.6.1 imports installed distributions named ``lerobot_robot_*`` (and the other
+prefixes) before it parses a command line; ``packages/lerobot_robot_vlash`` is that
+distribution (the set-up installs it). The chain a LeRobot user runs: ``lerobot-record`` two
+episodes with the scripted teleoperator -> ``lerobot-replay`` one of them (the robot's
+action log must hold the recorded actions exactly) -> ``lerobot-train`` an ACT policy on them
+-> ``vlash run`` it on the simulated robot.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from vlash.sim.config_lerobot_robot import VlashSimRobotConfig
+from vlash.sim.config_lerobot_teleop import VlashScriptedTeleopConfig
+from vlash.sim.lerobot_robot import VlashSimRobot
+from vlash.sim.lerobot_teleop import VlashScriptedTeleop, minimum_jerk
+
+BIN = Path(sys.executable).parent
+FPS = 20
+TASK = "reach the red target"
+
+
+def lerobot_cli(name: str, *args: str, cwd: Path, timeout: float = 110) -> str:
+    """Run one of LeRobot's console scripts (a process that never imports vlash itself)."""
+    env = {**os.environ, "HF_HOME": str(cwd / "hf"), "HF_HUB_OFFLINE": "1"}
+    proc = subprocess.run(
+        [str(BIN / name), *args], cwd=cwd, env=env, capture_output=True, text=True,
+        timeout=timeout,
+    )  # fmt: skip
+    assert proc.returncode == 0, f"{name} failed ({proc.returncode}):\n{proc.stderr[-3000:]}"
+    return proc.stdout + proc.stderr
+
+
+def test_lerobots_discovery_finds_vlash_without_importing_it():
+    code = """
+import sys
+from lerobot.robots.config import RobotConfig
+from lerobot.teleoperators.config import TeleoperatorConfig
+from lerobot.utils.import_utils import register_third_party_plugins
+before = "vlash_sim" in RobotConfig.get_known_choices()
+vlash_loaded = any(m == "vlash" or m.startswith("vlash.") for m in sys.modules)
+register_third_party_plugins()
+print(before, vlash_loaded, "vlash_sim" in RobotConfig.get_known_choices(),
+      "vlash_scripted" in TeleoperatorConfig.get_known_choices())
+"""
+    out = subprocess.run(
+        [sys.executable, "-c", code], capture_output=True, text=True, timeout=100, check=True
+    ).stdout.split()
+    assert out[-4:] == ["False", "False", "True", "True"]
+
+
+def test_the_scripted_teleoperator_is_smooth_seeded_and_inside_the_joint_limits():
+    cfg = VlashScriptedTeleopConfig(task="reach_jump", fps=FPS, segment_s=0.5, seed=3)
+    teleop = VlashScriptedTeleop(cfg)
+    teleop.connect()
+    actions = np.array([list(teleop.get_action().values()) for _ in range(200)])
+    again = VlashScriptedTeleop(cfg)
+    again.connect()
+    assert np.array_equal(actions, [list(again.get_action().values()) for _ in range(200)])
+    other = VlashScriptedTeleop(VlashScriptedTeleopConfig(task="reach_jump", fps=FPS, seed=4))
+    other.connect()
+    assert not np.allclose(actions[:40], [list(other.get_action().values()) for _ in range(40)])
+    arm = teleop._arm
+    assert (actions >= arm.joint_low).all() and (actions <= arm.joint_high).all()
+    assert np.abs(actions - teleop._home).max() <= cfg.amplitude + 1e-9
+    # the arm can follow it: per-tick steps under the joint speed limit, and it moves
+    steps = np.abs(np.diff(actions, axis=0)).max()
+    assert 0 < steps <= arm.max_joint_velocity / FPS
+    assert np.ptp(actions, axis=0).min() > 0.1
+    assert minimum_jerk(0.0) == 0.0 and minimum_jerk(1.0) == 1.0 and minimum_jerk(0.5) == 0.5
+    with pytest.raises(ValueError, match="fps and segment_s"):
+        VlashScriptedTeleopConfig(segment_s=0)
+
+
+def test_the_sim_robot_has_a_lerobot_camera_and_logs_what_it_executes(tmp_path):
+    log = tmp_path / "actions.jsonl"
+    robot = VlashSimRobot(
+        VlashSimRobotConfig(calibration_dir=tmp_path, image_size=32, disturbance=0, action_log=log)
+    )
+    assert list(robot.cameras) == ["top"] and not robot.cameras["top"].is_connected
+    robot.connect()
+    cam = robot.cameras["top"]
+    assert cam.is_connected and (cam.width, cam.height, cam.fps) == (32, 32, 20)
+    obs = robot.get_observation()
+    assert np.array_equal(cam.async_read(), obs["top"])
+    sent = [robot.send_action({"shoulder.pos": 0.1 * i, "elbow.pos": -0.1 * i}) for i in range(3)]
+    robot.disconnect()
+    assert [json.loads(line) for line in log.read_text().splitlines()] == sent
+
+
+@pytest.fixture(scope="module")
+def recorded(tmp_path_factory) -> Path:
+    """Two 1 s episodes recorded by `lerobot-record` with the scripted teleoperator."""
+    work = tmp_path_factory.mktemp("lerobot_cli")
+    out = lerobot_cli(
+        "lerobot-record",
+        "--robot.type=vlash_sim",
+        "--robot.image_size=32",
+        f"--robot.fps={FPS}",
+        f"--robot.calibration_dir={work / 'calibration'}",
+        "--teleop.type=vlash_scripted",
+        f"--teleop.fps={FPS}",
+        "--dataset.repo_id=local/vlash_sim_demo",
+        f"--dataset.root={work / 'ds'}",
+        f"--dataset.single_task={TASK}",
+        f"--dataset.fps={FPS}",
+        "--dataset.num_episodes=2",
+        "--dataset.episode_time_s=1",
+        "--dataset.reset_time_s=0",
+        "--dataset.push_to_hub=false",
+        "--dataset.video=false",
+        "--display_data=false",
+        "--play_sounds=false",
+        cwd=work,
+    )
+    assert "Recording episode 1" in out
+    return work
+
+
+def _episode_actions(root: Path, episode: int) -> np.ndarray:
+    import pyarrow.parquet as pq
+
+    table = pq.read_table(sorted((root / "data").rglob("*.parquet"))[0]).to_pandas()
+    rows = table[table["episode_index"] == episode].sort_values("frame_index")
+    return np.stack(rows["action"].to_numpy()).astype(np.float32)
+
+
+def test_lerobot_record_then_replay_sends_the_recorded_actions_exactly(recorded):
+    log = recorded / "replay.jsonl"
+    lerobot_cli(
+        "lerobot-replay",
+        "--robot.type=vlash_sim",
+        "--robot.image_size=32",
+        f"--robot.fps={FPS}",
+        f"--robot.calibration_dir={recorded / 'calibration'}",
+        f"--robot.action_log={log}",
+        "--dataset.repo_id=local/vlash_sim_demo",
+        f"--dataset.root={recorded / 'ds'}",
+        "--dataset.episode=1",
+        "--play_sounds=false",
+        cwd=recorded,
+    )
+    recorded_actions = _episode_actions(recorded / "ds", 1)
+    assert recorded_actions.shape == (FPS, 2)  # 1 s at 20 fps, both joints
+    replayed = np.array(
+        [[a["shoulder.pos"], a["elbow.pos"]] for a in map(json.loads, log.open())],
+        dtype=np.float32,
+    )
+    np.testing.assert_array_equal(replayed, recorded_actions)
+    # episode 1 continues the script (it is not a copy of episode 0)
+    assert not np.allclose(_episode_actions(recorded / "ds", 0), recorded_actions)
+
+
+def test_lerobot_train_on_the_recording_then_vlash_run_drives_the_sim_with_it(recorded):
+    from vlash import cli
+
+    train = recorded / "train"
+    lerobot_cli(
+        "lerobot-train",
+        "--policy.type=act",
+        "--policy.device=cpu",
+        "--policy.push_to_hub=false",
+        "--policy.pretrained_backbone_weights=null",
+        "--policy.dim_model=16",
+        "--policy.n_heads=2",
+        "--policy.dim_feedforward=32",
+        "--policy.n_encoder_layers=1",
+        "--policy.n_decoder_layers=1",
+        "--policy.n_vae_encoder_layers=1",
+        "--policy.chunk_size=8",
+        "--policy.n_action_steps=8",
+        "--dataset.repo_id=local/vlash_sim_demo",
+        f"--dataset.root={recorded / 'ds'}",
+        "--steps=2",
+        "--batch_size=2",
+        "--num_workers=0",
+        "--save_freq=2",
+        "--wandb.enable=false",
+        f"--output_dir={train}",
+        cwd=recorded,
+    )
+    ckpt = train / "checkpoints" / "last" / "pretrained_model"
+    assert (ckpt / "model.safetensors").is_file()
+    report = recorded / "run.json"
+    status = cli.main(
+        [
+            "run",
+            "--robot.type=vlash_sim",
+            "--robot.image_size=32",
+            f"--robot.calibration_dir={recorded / 'calibration'}",
+            f"--policy.path={ckpt}",
+            "--policy.device=cpu",
+            "--mode=vlash",
+            "--duration=1",
+            f"--json={report}",
+        ]
+    )
+    result = json.loads(report.read_text())
+    assert status == 0 and result["status"] == "completed", result.get("error")
+    assert result["robot"] == "vlash_sim" and result["first_action_s"] is not None
+    assert VlashSimRobot.last is not None and len(VlashSimRobot.last.sent) > 0
+
+
+def test_lerobot_teleoperate_drives_the_sim_headless(tmp_path):
+    log = tmp_path / "actions.jsonl"
+    lerobot_cli(
+        "lerobot-teleoperate",
+        "--robot.type=vlash_sim",
+        "--robot.image_size=32",
+        f"--robot.calibration_dir={tmp_path / 'calibration'}",
+        f"--robot.action_log={log}",
+        "--teleop.type=vlash_scripted",
+        f"--teleop.fps={FPS}",
+        f"--fps={FPS}",
+        "--teleop_time_s=1",
+        cwd=tmp_path,
+    )
+    executed = np.array([[a["shoulder.pos"], a["elbow.pos"]] for a in map(json.loads, log.open())])
+    script = VlashScriptedTeleop(VlashScriptedTeleopConfig(fps=FPS))
+    assert len(executed) >= 5  # about 20 at 20 fps, fewer on a loaded machine
+    np.testing.assert_allclose(executed, [script.target(i) for i in range(len(executed))])
