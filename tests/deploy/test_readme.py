@@ -16,7 +16,8 @@ def readme_sim_commands() -> list[str]:
     text = (ROOT / "README.md").read_text()
     section = text.split("## Deploy on a robot", 1)[1].split("\n## ", 1)[0]
     blocks = re.findall(r"```bash\n(.*?)```", section, flags=re.S)
-    (block,) = [b for b in blocks if "--robot.type=vlash_sim" in b]
+    # the block that trains with vlash (the LeRobot-CLI chain is tests/deploy/test_lerobot_plugin.py)
+    (block,) = [b for b in blocks if "--robot.type=vlash_sim" in b and "vlash train" in b]
     return [line for line in block.splitlines() if line.startswith("vlash ")]
 
 

@@ -2,11 +2,16 @@
 `vlash train a2c2 [CONFIG.yaml] --base_path=CKPT [--a.b=c ...]`: train A2C2's per-tick
 correction head on a frozen base checkpoint (`vlash.training.a2c2`).
 
-Multi-process: `accelerate launch --num_processes N -m vlash.training.cli CONFIG.yaml`.
+Multi-process (GPU: nccl; a machine without CUDA: gloo, picked by the trainer):
+`torchrun --nproc_per_node N -m vlash.cli train CONFIG.yaml` or
+`accelerate launch --multi_gpu --num_processes N -m vlash.cli train CONFIG.yaml`
+(accelerate's torchrun launcher, on CPU too; `accelerate launch --cpu --num_processes N`
+starts one process: accelerate runs several CPU processes only through mpirun).
 """
 
 from __future__ import annotations
 
+import os
 import sys
 
 import draccus
@@ -32,9 +37,12 @@ def main(argv: list[str] | None = None) -> int:
     from vlash.training import trainer
 
     result = trainer.train(cfg)
+    if os.environ.get("RANK", "0") != "0":
+        return 0  # one summary per run: the main process prints it
     if result.losses:
+        on = f" on {result.world_size} processes" if result.world_size > 1 else ""
         print(
-            f"trained steps {result.start_step}..{result.step}, last loss {result.losses[-1]:.4f}; output: {result.output_dir}"
+            f"trained steps {result.start_step}..{result.step}{on}, last loss {result.losses[-1]:.4f}; output: {result.output_dir}"
         )
     else:
         print(f"nothing to do: already at step {result.step}; output: {result.output_dir}")

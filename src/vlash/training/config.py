@@ -175,5 +175,7 @@ class TrainConfig:
     log_every: int = 10
     resume: bool = True
     cpu: bool = False
+    """Train on the CPU (gloo between processes). A machine without CUDA needs no flag: the
+    trainer picks the CPU itself (`vlash.training.trainer.make_accelerator`)."""
     num_threads: int | None = None
     progress: bool = True

@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import functools
 import json
+import os
 import time
 from collections import deque
 from collections.abc import Iterator
@@ -291,11 +292,35 @@ def train(cfg: TrainConfig, dataset: _offsets.OffsetDataset | None = None) -> Tr
         torch.set_num_threads(threads)
 
 
-def _train(cfg: TrainConfig, dataset: _offsets.OffsetDataset | None) -> TrainResult:
+def launched_world_size() -> int:
+    """The number of processes the launcher (torchrun, accelerate launch, a cluster's
+    wrapper) says this run has; 1 when started as a plain process."""
+    return int(os.environ.get("WORLD_SIZE", "1") or 1)
+
+
+def make_accelerator(cfg: TrainConfig) -> Any:
+    """The `Accelerator` of a run, on the backend the machine has: nccl on CUDA, gloo for a
+    multi-process launch on a machine without it (accelerate left alone would treat each
+    CPU rank as a run of its own, and they would race on the checkpoint). Refuses to start when the processes a
+    launcher started did not form one group."""
     from accelerate import Accelerator
 
+    launched = launched_world_size()
+    # one process keeps accelerate's own device choice (MPS, XPU, ...)
+    cpu = cfg.cpu or (launched > 1 and not torch.cuda.is_available())
+    acc = Accelerator(cpu=cpu, gradient_accumulation_steps=cfg.grad_accum)
+    if acc.num_processes != launched:
+        raise RuntimeError(
+            f"the launcher started {launched} processes but they formed a group of "
+            f"{acc.num_processes} (accelerate: {acc.distributed_type}); refusing to train "
+            "as independent runs that would overwrite each other's checkpoints"
+        )
+    return acc
+
+
+def _train(cfg: TrainConfig, dataset: _offsets.OffsetDataset | None) -> TrainResult:
     wall_start = time.perf_counter()
-    acc = Accelerator(cpu=cfg.cpu, gradient_accumulation_steps=cfg.grad_accum)
+    acc = make_accelerator(cfg)
     torch.manual_seed(cfg.seed)
     out_dir = Path(cfg.output_dir)
     given = dataset is not None
