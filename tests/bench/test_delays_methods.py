@@ -346,7 +346,7 @@ def test_sigterm_of_the_sweep_leaves_no_worker_running(seeds, tmp_path):
         assert partial.stat().st_size
         proc.send_signal(signal.SIGTERM)
         proc.wait(timeout=30)
-        deadline = time.monotonic() + 15
+        deadline = time.monotonic() + 5  # the bound for every command's workers
         while time.monotonic() < deadline and any(_alive(w) for w in workers):
             time.sleep(0.2)
         assert not [w for w in workers if _alive(w)]

@@ -70,6 +70,7 @@ from vlash.bench.delays_train import (
     Suite,
 )
 from vlash.report import machine, write_json
+from vlash.runtime import lifetime as _lifetime
 from vlash.runtime import methods as _methods
 from vlash.runtime.methods import Method
 from vlash.runtime.modes import ModeName
@@ -521,32 +522,6 @@ def policy_caches(
     return [PolicyCache(r, disturbance, action_noise) for r in roots]
 
 
-def _die_with_parent(parent: int) -> None:
-    """Linux: the kernel sends SIGKILL when the parent dies (prctl PR_SET_PDEATHSIG); every
-    platform: a daemon thread exits the process within a second once it is no longer the
-    child of `parent` (the sweep's pid, passed in: it may be gone before this runs)."""
-    import os
-    import signal
-    import sys
-    import threading
-
-    if os.getppid() != parent:
-        os._exit(1)
-    if sys.platform.startswith("linux"):
-        import contextlib
-        import ctypes
-
-        with contextlib.suppress(OSError, AttributeError):  # the watcher still covers it
-            ctypes.CDLL(None, use_errno=True).prctl(1, int(signal.SIGKILL))  # PR_SET_PDEATHSIG
-
-    def watch() -> None:
-        while os.getppid() == parent:
-            time.sleep(1.0)
-        os._exit(1)
-
-    threading.Thread(target=watch, name="die-with-parent", daemon=True).start()
-
-
 def _init_worker(
     checkpoints: list[str] | None,
     disturbance: float,
@@ -560,7 +535,7 @@ def _init_worker(
 
     global _WORKER_POLICIES
     if parent is not None:
-        _die_with_parent(parent)
+        _lifetime.die_with_parent(parent)
     torch.set_num_threads(1)
     _WORKER_POLICIES = policy_caches(checkpoints, disturbance, action_noise)
 

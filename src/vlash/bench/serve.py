@@ -35,6 +35,7 @@ from typing import Any
 import numpy as np
 
 from vlash.runtime import wire
+from vlash.runtime.lifetime import kill_with_parent
 
 HARNESS = Path(
     os.environ.get("VLASH_LEROBOT_HARNESS", "/work/shared/anchors/lerobot_async/harness.py")
@@ -103,8 +104,9 @@ def build_anchor(workdir: Path, image_size: int) -> Path:
         mdir.mkdir(parents=True, exist_ok=True)
         with open(mdir / "build.log", "w") as log:
             p = subprocess.Popen(
-                cmd, stdout=log, stderr=subprocess.STDOUT, env=harness_env(workdir)
-            )
+                cmd, stdout=log, stderr=subprocess.STDOUT, env=harness_env(workdir),
+                preexec_fn=kill_with_parent,
+            )  # fmt: skip
             try:
                 p.wait(600)
             except subprocess.TimeoutExpired:
@@ -188,6 +190,7 @@ class ServerProc:
             [sys.executable, "-m", "vlash.bench.serve", "_serve", "--ckpt", str(ckpt),
              "--port", str(port), "--model_ms", str(model_ms)],
             stdout=subprocess.PIPE, text=True, env=env or dict(os.environ, OMP_NUM_THREADS="1"),
+            preexec_fn=kill_with_parent,  # a killed benchmark leaves no server running
         )  # fmt: skip
         assert self.proc.stdout is not None
         line = self.proc.stdout.readline()
@@ -327,7 +330,7 @@ def run_lerobot(duration_s: float, workdir: Path, image_size: int) -> dict[str, 
            "--chunk-size", str(CHUNK), "--image-size", str(image_size), "--task", TASK,
            "--workdir", str(workdir), "--out-dir", str(out_dir)]  # fmt: skip
     with open(workdir / "harness.log", "w") as log:
-        p = subprocess.Popen(cmd, stdout=log, stderr=subprocess.STDOUT)
+        p = subprocess.Popen(cmd, stdout=log, stderr=subprocess.STDOUT, preexec_fn=kill_with_parent)
         try:
             p.wait(duration_s + 400)
         except subprocess.TimeoutExpired:

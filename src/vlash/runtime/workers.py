@@ -29,6 +29,7 @@ from vlash.runtime.interfaces import (
     StagedChunkPolicy,
     Worker,
 )
+from vlash.runtime.lifetime import die_with_parent
 
 PolicyFactory = Callable[[], ChunkPolicy]
 """A picklable zero-argument callable that builds the policy (for process workers)."""
@@ -151,7 +152,10 @@ class ThreadWorker:
         self._thread.join(timeout_s)
 
 
-def _process_main(factory: PolicyFactory, requests, results, num_threads, cpus) -> None:
+def _process_main(
+    factory: PolicyFactory, requests, results, num_threads, cpus, parent: int
+) -> None:
+    die_with_parent(parent)  # a killed `vlash run` leaves no process blocked on the queue
     pin_current_thread(cpus)
     if num_threads is not None:
         try:
@@ -195,7 +199,7 @@ class ProcessWorker:
         self._results = ctx.Queue()
         self._proc = ctx.Process(
             target=_process_main,
-            args=(factory, self._requests, self._results, num_threads, cpus),
+            args=(factory, self._requests, self._results, num_threads, cpus, os.getpid()),
             name="vlash-inference",
             daemon=True,
         )
