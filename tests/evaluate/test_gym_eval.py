@@ -153,3 +153,13 @@ def test_vlash_eval_methods_are_the_registry_s(tmp_path, capsys):
         with pytest.raises(SystemExit):
             gym_eval.main([*base, "--methods", *methods])
         assert why in capsys.readouterr().err
+
+
+def test_eval_help_names_both_grammars_and_every_method(capsys):
+    with pytest.raises(SystemExit) as exit_:
+        cli.main(["eval", "--help"])
+    assert exit_.value.code == 0
+    text = " ".join(capsys.readouterr().out.split())  # argparse wraps lines
+    assert "--env.type=TYPE" in text and "pusht" in text and "libero" in text
+    missing = [m for m in gym_eval.EVAL_METHODS if f"{m}:" not in text]
+    assert not missing, missing

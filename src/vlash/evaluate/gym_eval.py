@@ -26,6 +26,7 @@ import contextlib
 import csv
 import importlib
 import json
+import sys
 import time
 from collections.abc import Callable
 from pathlib import Path
@@ -195,8 +196,27 @@ def evaluate_point(
     }
 
 
+def lerobot_grammar_help() -> str:
+    """The help text of `vlash eval`'s other grammar: LeRobot's env registry (draccus)."""
+    from lerobot.envs.configs import EnvConfig
+
+    types = ", ".join(sorted(EnvConfig.get_known_choices()))
+    return (
+        "LeRobot's envs (the other grammar, draccus, as lerobot-eval): vlash eval "
+        "--env.type=TYPE [--env.<field>=...] --policy.path=CKPT [--config YAML] [--modes ...] "
+        f"[--delays ...] [--execution_horizon K]. TYPE: {types}. "
+        "`vlash eval --env.type=TYPE --help` lists that grammar's options."
+    )
+
+
 def main(argv: list[str] | None = None) -> int:
-    p = argparse.ArgumentParser(prog="vlash eval", description=__doc__.splitlines()[0])
+    argv = list(sys.argv[1:] if argv is None else argv)
+    asks_help = bool({"-h", "--help"} & set(argv))
+    p = argparse.ArgumentParser(
+        prog="vlash eval",
+        description=__doc__.splitlines()[0],
+        epilog=lerobot_grammar_help() if asks_help else None,  # LeRobot's import only for help
+    )
     p.add_argument("--env", required=True, help="gymnasium id, or module:factory")
     p.add_argument("--env-kwargs", default="{}", help="JSON keyword arguments for the env")
     p.add_argument(

@@ -17,7 +17,8 @@ observation, `vlash.data.offsets`); checkpoints are `vlash.policies.pretrained`'
 from __future__ import annotations
 
 import contextlib
-from collections.abc import Iterator
+import functools
+from collections.abc import Callable, Iterator
 from dataclasses import dataclass
 from typing import Literal
 
@@ -104,10 +105,19 @@ def _erf(x: np.ndarray) -> np.ndarray:
     return sign * (1.0 - poly * np.exp(-a * a))
 
 
-try:  # scipy's erf is ~8x faster than the polynomial; both match torch's GELU in float32
-    from scipy.special import erf as _fast_erf
-except ImportError:  # pragma: no cover - scipy comes with LeRobot's dependencies
-    _fast_erf = _erf
+@functools.cache
+def _erf_impl() -> Callable[[np.ndarray], np.ndarray]:
+    # scipy's erf is ~8x faster than the polynomial; both match torch's GELU in float32.
+    # Imported on first use: scipy.special adds ~0.6 s to every command's start-up.
+    try:
+        from scipy.special import erf
+    except ImportError:  # pragma: no cover - scipy comes with LeRobot's dependencies
+        return _erf
+    return erf
+
+
+def _fast_erf(x: np.ndarray) -> np.ndarray:
+    return _erf_impl()(x)
 
 
 def _lin(m: nn.Module) -> nn.Linear:
