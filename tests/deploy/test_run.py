@@ -65,6 +65,15 @@ def test_dry_run_infers_and_sends_nothing(ckpt, tmp_path):
     assert robot.sent == [] and robot.disconnects == 1 and not robot.is_connected
 
 
+def test_dry_run_does_not_judge_the_roll_forward(ckpt, tmp_path):
+    """Nothing moves in a dry run, so a rolled-forward state cannot come true: the monitor
+    is off (it warned before, with errors ~10^6 times the motion)."""
+    rc, report, _ = run_cli(ckpt, tmp_path, "--dry_run=true", "--mode=vlash", duration=1.0)
+    assert rc == 0 and report["metrics"]["inferences"] >= 3
+    assert report["metrics"]["rollforward_checks"] == 0
+    assert report["metrics"]["rollforward_warning"] is None
+
+
 def test_preflight_lists_every_mismatch_before_connecting(tmp_path, capsys):
     bad = tiny_small_vla(tmp_path / "bad", state_dim=3, num_cameras=2)
     rc, _, robot = run_cli(

@@ -36,6 +36,7 @@ from vlash.deploy.robot import DeployRobot
 from vlash.deploy.signals import stop_on_signals
 from vlash.runtime.errors import InferenceError, RuntimeFault
 from vlash.runtime.interfaces import InferenceRequest, InferenceResult, RTCGuidance, Worker
+from vlash.runtime.monitor import MonitorConfig
 from vlash.runtime.timeline import Timeline
 
 log = logging.getLogger("vlash.run")
@@ -224,6 +225,8 @@ def run(cfg: RunConfig, *, t0: float | None = None) -> RunResult:
         inference_timeout_s=cfg.faults.inference_timeout_s,
         inference_retries=cfg.faults.inference_retries,
         record_states=True,
+        # a dry run moves nothing, so no rolled-forward state can come true: nothing to check
+        monitor=MonitorConfig(enabled=not cfg.dry_run),
     )
     on_tick = None
     if cfg.display_data:
