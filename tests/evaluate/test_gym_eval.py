@@ -163,3 +163,35 @@ def test_eval_help_names_both_grammars_and_every_method(capsys):
     assert "--env.type=TYPE" in text and "pusht" in text and "libero" in text
     missing = [m for m in gym_eval.EVAL_METHODS if f"{m}:" not in text]
     assert not missing, missing
+
+
+def make_mute(**kw):
+    """The scaled-reach env with no success signal in its infos."""
+    import gymnasium as gym
+
+    class Mute(gym.Wrapper):
+        def reset(self, **kw):
+            obs, _ = self.env.reset(**kw)
+            return obs, {}
+
+        def step(self, action):
+            obs, reward, terminated, truncated, _ = self.env.step(action)
+            return obs, reward, terminated, truncated, {}
+
+    return Mute(make(**kw))
+
+
+def test_an_env_without_a_success_signal_is_a_clear_error_not_zero_success():
+    expert = ScriptedExpert()
+    meta = pretrained.PolicyMeta("scripted", expert.horizon, SPACE)
+    run = dict(n=2, seed=0, max_steps=10, robot_kw={}, task="mute")
+    with pytest.raises(ValueError, match=r"no info\['is_success'\].*--success module:fn"):
+        gym_eval.evaluate_point(make_mute, expert, meta, "naive", 1, 1, **run)
+    # a success function makes it measurable
+    run["robot_kw"] = {"success_fn": always_one}
+    row = gym_eval.evaluate_point(make_mute, expert, meta, "naive", 1, 1, **run)
+    assert row["success_rate"] == 1.0
+
+
+def always_one(info):
+    return True

@@ -117,9 +117,12 @@ def test_last_symlink_points_at_the_newest_step_and_keep_last_n_prunes(tmp_path)
 
 
 def test_flow_mixer_resume_is_exact(tmp_path):
-    ref = trainer.train(_tiny(tmp_path / "ref", save_every=3))
-    trainer.train(_tiny(tmp_path / "b", steps=3, save_every=3))
-    resumed = trainer.train(_tiny(tmp_path / "b", save_every=3))
+    # extending a run (3 steps, then resumed to 6) is exact when the schedule does not
+    # depend on --steps; a fitted one (the default) is refitted to the new --steps
+    fixed = replace(_tiny(tmp_path).optimizer, scale_to_steps=False)
+    ref = trainer.train(_tiny(tmp_path / "ref", save_every=3, optimizer=fixed))
+    trainer.train(_tiny(tmp_path / "b", steps=3, save_every=3, optimizer=fixed))
+    resumed = trainer.train(_tiny(tmp_path / "b", save_every=3, optimizer=fixed))
     assert resumed.start_step == 3
     logged = [json.loads(x) for x in (tmp_path / "b/metrics.jsonl").read_text().splitlines()]
     assert [r["step"] for r in logged] == list(range(1, 7))

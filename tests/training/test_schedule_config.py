@@ -93,3 +93,15 @@ def test_flow_mixer_schedule_is_warmup_then_cosine_to_zero():
     assert schedule.lr_at(200, o) == pytest.approx(1e-3)
     assert schedule.lr_at(2100, o) == pytest.approx(1e-3 * 0.5)
     assert schedule.lr_at(4000, o) == pytest.approx(0.0, abs=1e-12)
+
+
+def test_a_run_shorter_than_the_decay_gets_the_schedule_fitted_to_it():
+    o = OptimizerConfig(lr=1.0, warmup_steps=1000, decay_steps=30000, decay_lr=0.1)
+    short = schedule.fitted(o, 3000)
+    assert (short.warmup_steps, short.decay_steps) == (100, 3000)
+    assert schedule.lr_at(99, short) < 1.0 and schedule.lr_at(100, short) == pytest.approx(1.0)
+    assert schedule.lr_at(2999, short) == pytest.approx(0.1, abs=1e-5)  # decayed by the end
+    assert schedule.lr_at(2999, o) > 0.9  # unfitted: hardly decayed at all
+    assert schedule.fitted(o, 30000) == o and schedule.fitted(o, 50000) == o
+    kept = OptimizerConfig(warmup_steps=1000, decay_steps=30000, scale_to_steps=False)
+    assert schedule.fitted(kept, 3000) == kept

@@ -41,7 +41,10 @@ def _cfg(out, **kw) -> TrainConfig:
         policy=PolicyConfig(
             horizon=4, image_size=16, patch_size=8, max_text_len=8, width=32, depth=1, heads=2
         ),
-        optimizer=OptimizerConfig(lr=1e-3, warmup_steps=2, decay_steps=20, decay_lr=1e-4),
+        # a schedule independent of --steps: the resume tests extend runs (3 -> 6 steps)
+        optimizer=OptimizerConfig(
+            lr=1e-3, warmup_steps=2, decay_steps=20, decay_lr=1e-4, scale_to_steps=False
+        ),
         output_dir=str(out),
         steps=6,
         batch_size=4,

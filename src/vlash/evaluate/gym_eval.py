@@ -175,6 +175,12 @@ def evaluate_point(
     )
     wall = time.perf_counter() - start
     envs.close()
+    if not robot.success_reported:
+        raise ValueError(
+            f"{task}: the env reported no info['is_success'] in {len(tl.ticks)} steps, so "
+            "every success rate would read 0.00; pass --success module:fn (info dict -> bool "
+            "or [num_envs] bools) that says when an episode succeeded"
+        )
     p = float(robot.success().mean())
     m = tl.metrics()
     return {

@@ -146,6 +146,8 @@ class GymRobot:
         self._success = np.zeros(self._n, dtype=bool)
         self.rewards = np.zeros(self._n)
         self.last_info: dict = {}
+        self.success_reported = success_fn is not None
+        """Whether success means anything: a success_fn, or an info that held is_success."""
 
     @property
     def num_envs(self) -> int:
@@ -189,6 +191,8 @@ class GymRobot:
             return
         ended: np.ndarray = np.zeros(self._n, dtype=bool)
         final = info.get("final_info")
+        if "is_success" in info or (isinstance(final, Mapping) and "is_success" in final):
+            self.success_reported = True
         if isinstance(final, Mapping) and "is_success" in final:
             # a vector env that autoresets in the same step (LeRobot's make_env): an ending
             # env's last info is under final_info, its entry of info is the reset's

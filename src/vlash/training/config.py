@@ -124,6 +124,9 @@ class OptimizerConfig:
     warmup_steps: int = 1000
     decay_steps: int = 30000
     decay_lr: float = 2.5e-6
+    scale_to_steps: bool = True
+    """A run shorter than `decay_steps` (``--steps=2000``) gets the schedule compressed to
+    it, warm-up in proportion, as LeRobot's trainer does; False: exactly as configured."""
 
 
 @dataclass(frozen=True)

@@ -1,8 +1,10 @@
 """Cosine decay with linear warmup (the paper's schedule): peak lr after `warmup_steps`,
-then cosine down to `decay_lr` at `decay_steps`, constant afterwards."""
+then cosine down to `decay_lr` at `decay_steps`, constant afterwards. A run shorter than
+`decay_steps` gets the schedule compressed to its length (`fitted`)."""
 
 from __future__ import annotations
 
+import dataclasses
 import math
 
 import torch
@@ -18,6 +20,18 @@ def lr_at(step: int, cfg: OptimizerConfig) -> float:
     progress = min(1.0, (step - cfg.warmup_steps) / span)
     cosine = 0.5 * (1.0 + math.cos(math.pi * progress))
     return cfg.decay_lr + (cfg.lr - cfg.decay_lr) * cosine
+
+
+def fitted(cfg: OptimizerConfig, steps: int) -> OptimizerConfig:
+    """The schedule a run of `steps` optimizer steps uses: with `scale_to_steps` and fewer
+    steps than `decay_steps`, decay ends at the last step and warm-up shrinks by the same
+    factor (LeRobot's rule); else `cfg` unchanged."""
+    if not cfg.scale_to_steps or steps >= cfg.decay_steps or steps < 1:
+        return cfg
+    factor = steps / cfg.decay_steps
+    return dataclasses.replace(
+        cfg, warmup_steps=int(cfg.warmup_steps * factor), decay_steps=int(steps)
+    )
 
 
 def make_scheduler(

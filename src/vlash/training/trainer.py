@@ -332,7 +332,14 @@ def _train(cfg: TrainConfig, dataset: _offsets.OffsetDataset | None) -> TrainRes
     optimizer = torch.optim.AdamW(
         params, lr=o.lr, betas=(o.betas[0], o.betas[1]), weight_decay=o.weight_decay, eps=o.eps
     )
-    scheduler = _schedule.make_scheduler(optimizer, o)
+    schedule = _schedule.fitted(o, cfg.steps)
+    if schedule != o:
+        acc.print(
+            f"lr schedule fitted to --steps={cfg.steps}: warm-up {schedule.warmup_steps}, "
+            f"decay to step {schedule.decay_steps} (configured {o.warmup_steps} / "
+            f"{o.decay_steps}; --optimizer.scale_to_steps=false keeps those)"
+        )
+    scheduler = _schedule.make_scheduler(optimizer, schedule)
     model, optimizer = acc.prepare(module, optimizer)
     start, wall_before = 0, 0.0
     recent: deque[float] = deque(maxlen=LOSS_WINDOW)
