@@ -1,7 +1,7 @@
 #!/usr/bin/env bash
 # Idempotent set-up: a Python >= 3.12 virtual environment in .venv with vlash installed
-# (editable, with test tools) and its LeRobot plugin distribution (packages/lerobot_robot_vlash:
-# LeRobot's CLIs find vlash_sim by that name). Re-running is a no-op unless a pyproject changed.
+# (editable, with test tools) and its LeRobot plugin distributions (packages/: LeRobot's CLIs
+# find vlash_sim and vlash_pi05 by those names). Re-running is a no-op unless a pyproject changed.
 set -euo pipefail
 root="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
 cd "$root"
@@ -25,7 +25,7 @@ find_python() {
 }
 
 stamp=".venv/.vlash-installed"
-want="$(cat pyproject.toml packages/lerobot_robot_vlash/pyproject.toml | sha256sum | cut -d' ' -f1)"
+want="$(cat pyproject.toml packages/*/pyproject.toml | sha256sum | cut -d' ' -f1)"
 if [ -x .venv/bin/python ] && [ -f "$stamp" ] && [ "$(cat "$stamp")" = "$want" ]; then
   exit 0
 fi
@@ -38,11 +38,11 @@ fi
 if "$py" -m uv --version >/dev/null 2>&1; then
   [ -x .venv/bin/python ] || "$py" -m uv venv --quiet --python "$py" .venv
   "$py" -m uv pip install --quiet --python .venv/bin/python -e '.[dev]' \
-    -e packages/lerobot_robot_vlash
+    -e packages/lerobot_robot_vlash -e packages/lerobot_policy_vlash
 else
   [ -x .venv/bin/python ] || "$py" -m venv .venv
   .venv/bin/python -m pip install --quiet --disable-pip-version-check -e '.[dev]' \
-    -e packages/lerobot_robot_vlash
+    -e packages/lerobot_robot_vlash -e packages/lerobot_policy_vlash
 fi
 echo "$want" > "$stamp"
 echo "[vlash] ready: $(.venv/bin/python --version), vlash $(.venv/bin/python -c 'import vlash; print(vlash.__version__)')" >&2

@@ -11,7 +11,8 @@ import pytest
 import torch
 
 pytest.importorskip("transformers")
-from lerobot.policies.factory import make_pre_post_processors  # noqa: E402
+from lerobot.configs.policies import PreTrainedConfig  # noqa: E402
+from lerobot.policies.factory import get_policy_class, make_pre_post_processors  # noqa: E402
 
 from tests.policies.tiny_lerobot import IMAGE_KEY, tiny_gemma, write_checkpoint  # noqa: E402
 from vlash.core import features, flow  # noqa: E402
@@ -87,11 +88,21 @@ def _trained_chunk(res, obs, noise) -> np.ndarray:
 def test_checkpoint_reloads_with_lerobot_and_carries_the_deployment_facts(trained):
     kind, res, loaded, meta, exported = trained
     assert len(res.losses) == 2 and np.isfinite(res.losses).all()
-    cls = type(res.module.base)
+    # LeRobot's own resolution: the config's type -> the policy class (vlash_pi05 for a
+    # pi0.5 with the state projection, registered by importing vlash or by the plugin)
+    config = PreTrainedConfig.from_pretrained(str(exported))
+    assert config.type == ("vlash_pi05" if kind == "pi05" else kind)
     with tiny_gemma(kind):
-        reloaded = cls.from_pretrained(str(exported))
+        reloaded = get_policy_class(config.type).from_pretrained(str(exported))
     trained_state = res.module.policy.state_dict()
-    for k, v in reloaded.state_dict().items():
+    if kind == "pi05":
+        projection = res.module.state_projection.state_dict()
+        trained_state.update(
+            {f"model.vlash_state_projection.{k}": v for k, v in projection.items()}
+        )
+    got = reloaded.state_dict()
+    assert set(got) == set(trained_state)
+    for k, v in got.items():
         torch.testing.assert_close(v, trained_state[k])
     pre, post = make_pre_post_processors(reloaded.config, pretrained_path=str(exported))
     assert pre(loaded._raw_batch(_obs()))[la.OBS_LANGUAGE_TOKENS].shape[0] == 2
@@ -107,7 +118,7 @@ def test_checkpoint_reloads_with_lerobot_and_carries_the_deployment_facts(traine
     assert meta.action_space.kinds == ("absolute", "absolute")
     assert meta.action_space.state_source == (0, 1)
     assert loaded.supports_rtc and loaded.horizon == H
-    assert (exported / la.STATE_PROJECTION_FILE).is_file() == (kind == "pi05")
+    assert not (exported / la.STATE_PROJECTION_FILE).exists()  # in the weights now
     assert (loaded.state_projection is not None) == (kind == "pi05")
 
 
@@ -182,3 +193,73 @@ def test_vlash_run_dry_run_on_the_simulated_robot(trained, tmp_path, mode):
     assert not robot.is_connected
     if mode == "vlash":
         assert {i["offset"] for i in report["inferences"]} <= {0, 1, 2}
+
+
+def test_lerobots_own_loading_of_a_pi05_export_gives_vlash_actions(trained):
+    """The state projection travels with the export: LeRobot's config -> class resolution,
+    `from_pretrained` and processors run the exported pi0.5 to the chunk vlash deploys (a
+    plain pi0.5 silently ignored the projection before `vlash_pi05`)."""
+    kind, _, loaded, _, exported = trained
+    if kind != "pi05":
+        pytest.skip("the state projection is pi0.5's")
+    config = PreTrainedConfig.from_pretrained(str(exported))
+    with tiny_gemma(kind):
+        policy = get_policy_class(config.type).from_pretrained(str(exported))
+    pre, post = make_pre_post_processors(policy.config, pretrained_path=str(exported))
+    obs = _obs(seed=3)
+    noise = torch.randn(2, H, MAX_DIM, generator=torch.Generator().manual_seed(2))
+    batch = pre(loaded._raw_batch(obs))
+    lerobot_chunk = post(policy.predict_action_chunk(batch, noise=noise.clone())).double().numpy()
+    np.testing.assert_allclose(lerobot_chunk, loaded.infer(obs, noise=noise), rtol=1e-6, atol=1e-6)
+    # and predict_action_chunk runs the projection: with a non-trivial one (two tiny
+    # training steps leave it at ~1e-7) the chunk moves away from the projection-free one
+    with torch.no_grad():
+        policy.state_projection.weight.normal_(std=0.5, generator=torch.Generator().manual_seed(4))
+        plain = lerobot_rtc.sample_chunk(policy, batch, noise=noise.clone())[..., :A]
+    projected = policy.predict_action_chunk(batch, noise=noise.clone())
+    assert (projected - plain).abs().max() > 1e-3
+    with pytest.raises(ValueError, match="takes noise only"):
+        policy.predict_action_chunk(batch, inference_delay=2)
+    with pytest.raises(NotImplementedError, match="vlash train"):
+        policy.forward(batch)
+
+
+def test_lerobot_refuses_a_pi05_export_until_its_plugin_discovery_registers_it(trained):
+    """A bare LeRobot process: the unknown type is an error, never a pi0.5 run without its
+    projection; after LeRobot's own plugin discovery (the lerobot_policy_vlash distribution,
+    as every LeRobot CLI runs it) the type resolves to vlash's policy class."""
+    import subprocess
+    import sys
+
+    kind, _, _, _, exported = trained
+    if kind != "pi05":
+        pytest.skip("the state projection is pi0.5's")
+    code = (
+        "from lerobot.configs.policies import PreTrainedConfig\n"
+        f"PreTrainedConfig.from_pretrained({str(exported)!r})\n"
+    )
+    proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=100)
+    assert proc.returncode != 0 and "vlash_pi05" in proc.stderr
+    discovered = (
+        "import sys\n"
+        "from lerobot.utils.import_utils import register_third_party_plugins\n"
+        "from lerobot.policies.factory import get_policy_class\n"
+        "register_third_party_plugins()\n"
+        + code
+        + "print(get_policy_class('vlash_pi05').__name__)\n"
+    )
+    proc = subprocess.run(
+        [sys.executable, "-c", discovered], capture_output=True, text=True, timeout=100
+    )
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    assert proc.stdout.split()[-1] == "VlashPi05Policy"
+
+
+def test_a_pi05_export_is_refused_where_a_plain_pi05_is_expected(trained):
+    """LeRobot's pi0.5 loader would return random weights for it (strict load, caught):
+    vlash's loading of a LeRobot dir checks the saved type first."""
+    kind, _, _, _, exported = trained
+    if kind != "pi05":
+        pytest.skip("the state projection is pi0.5's")
+    with pytest.raises(ValueError, match="holds a 'vlash_pi05' policy, not 'pi05'"):
+        la.load_policy("pi05", str(exported))

@@ -248,6 +248,27 @@ def _stats_of(pipeline: Any) -> dict[str, Any]:
     return {}
 
 
+def _check_saved_type(policy_type: str, pretrained_path: str) -> None:
+    """A local checkpoint of another LeRobot type is refused: LeRobot's pi0.5 loader, given
+    a dir whose weights it cannot load strictly, prints a warning and returns a policy with
+    random weights."""
+    import json
+    from pathlib import Path
+
+    config = Path(pretrained_path) / "config.json"
+    if not config.is_file():
+        return  # a hub id: LeRobot resolves it
+    saved = json.loads(config.read_text()).get("type")
+    if saved is not None and saved != policy_type:
+        hint = (
+            " (pi0.5 with vlash's state projection: load it with vlash.policies.pretrained.load "
+            "or LeRobot's get_policy_class('vlash_pi05'); fine-tuning from one is not supported)"
+            if saved == "vlash_pi05"
+            else ""
+        )
+        raise ValueError(f"{pretrained_path} holds a {saved!r} policy, not {policy_type!r}{hint}")
+
+
 def load_policy(
     policy_type: str, pretrained_path: str, dataset_stats: dict | None = None
 ) -> tuple[nn.Module, Any, Any]:
@@ -258,6 +279,7 @@ def load_policy(
     (images, environment state) are kept."""
     from lerobot.policies.factory import make_pre_post_processors
 
+    _check_saved_type(policy_type, pretrained_path)
     cls: Any = policy_class(policy_type)
     policy = cls.from_pretrained(pretrained_path)
     pre, post = make_pre_post_processors(policy.config, pretrained_path=pretrained_path)

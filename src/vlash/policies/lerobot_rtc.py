@@ -38,6 +38,7 @@ PolicyKind = Literal["pi0", "pi05", "smolvla"]
 _KINDS: dict[str, PolicyKind] = {
     "PI0Policy": "pi0",
     "PI05Policy": "pi05",
+    "VlashPi05Policy": "pi05",  # vlash_pi05: pi0.5 with the state projection
     "SmolVLAPolicy": "smolvla",
 }
 

@@ -400,13 +400,22 @@ def _build_small_vla(
 def _build_lerobot(
     d: Path, raw: dict[str, Any], meta: PolicyMeta, overrides: dict[str, Any]
 ) -> Any:
-    """LeRobot's own loading (policy + processors), pi0.5's exported state projection when
-    the checkpoint has one, and the RTC settings (`lerobot_rtc.ExactRTCConfig`) overridden."""
+    """LeRobot's own loading (policy + processors), pi0.5's state projection when the
+    checkpoint has one (type ``vlash_pi05``, or an older export's separate file), and the RTC settings (`lerobot_rtc.ExactRTCConfig`) overridden."""
     from vlash.policies import lerobot_adapters as _la
     from vlash.policies import lerobot_rtc as _lrtc
 
-    policy, pre, post = _la.load_policy(meta.policy_type, str(d))
-    projection = _la.load_state_projection(d, policy) if meta.policy_type == "pi05" else None
+    projection: Any = None
+    lerobot_type = json.loads((d / CONFIG_FILE).read_text()).get("type")
+    if lerobot_type == "vlash_pi05":  # pi0.5 with the state projection in its weights
+        from vlash.policies.vlash_pi05 import configuration_vlash_pi05  # registers the type
+
+        policy, pre, post = _la.load_policy(configuration_vlash_pi05.TYPE, str(d))
+        projection = typing.cast(Any, policy).state_projection.eval()
+    else:
+        policy, pre, post = _la.load_policy(meta.policy_type, str(d))
+        if meta.policy_type == "pi05":  # an export from before vlash_pi05: its own file
+            projection = _la.load_state_projection(d, policy)
     rtc = _lrtc.ExactRTCConfig(
         **{k[len("rtc_") :]: v for k, v in overrides.items() if k.startswith("rtc_")}
     )
@@ -449,6 +458,8 @@ def load(
     meta = read_meta(d)
     raw = json.loads((d / CONFIG_FILE).read_text())
     ptype = raw.pop("type", None)
+    if ptype == "vlash_pi05" and meta.policy_type == "pi05":
+        ptype = "pi05"  # LeRobot's type of a pi0.5 with vlash's state projection
     if ptype != meta.policy_type:
         raise ValueError(
             f"{d}: config.json type {ptype!r} does not match vlash.json policy_type "

@@ -24,7 +24,6 @@ from vlash.policies.lerobot_adapters import (
     OBS_LANGUAGE_ATTENTION_MASK,
     OBS_LANGUAGE_TOKENS,
     PACKED_TYPES,
-    STATE_PROJECTION_FILE,
     Pi0Backbone,
     Pi05Backbone,
     SmolVLABackbone,
@@ -175,8 +174,8 @@ class LeRobotTrainable(nn.Module):
 
 
 def export_lerobot(module: Any, directory: Path, meta: _pretrained.PolicyMeta) -> None:
-    """A trainable's LeRobot policy (LoRA merged) + its processors + vlash.json (+ pi0.5's
-    state projection) in LeRobot's checkpoint layout."""
+    """A trainable's LeRobot policy (LoRA merged) + its processors + vlash.json in LeRobot's
+    checkpoint layout; a pi0.5 with the state projection as type ``vlash_pi05``."""
     policy = _lora.merged_copy(module.policy)
     policy.save_pretrained(str(directory))
     for proc in (module.preprocessor, module.postprocessor):
@@ -185,11 +184,10 @@ def export_lerobot(module: Any, directory: Path, meta: _pretrained.PolicyMeta) -
     if _lora.is_lora(module.policy):
         _lora.save_adapters(module.policy, directory / "adapter")
     projection = getattr(module, "state_projection", None)
-    if projection is not None:
-        import safetensors.torch
+    if projection is not None:  # its own LeRobot type: LeRobot cannot run it without it
+        from vlash.policies.vlash_pi05.modeling_vlash_pi05 import convert_export
 
-        proj = {k: v.detach().cpu().contiguous() for k, v in projection.state_dict().items()}
-        safetensors.torch.save_file(proj, str(directory / STATE_PROJECTION_FILE))
+        convert_export(directory, projection)
     _pretrained.write_meta(directory, meta)
 
 
