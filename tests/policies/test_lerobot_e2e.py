@@ -195,13 +195,12 @@ def test_vlash_run_dry_run_on_the_simulated_robot(trained, tmp_path, mode):
         assert {i["offset"] for i in report["inferences"]} <= {0, 1, 2}
 
 
+@pytest.mark.parametrize("trained", ["pi05"], indirect=True)
 def test_lerobots_own_loading_of_a_pi05_export_gives_vlash_actions(trained):
     """The state projection travels with the export: LeRobot's config -> class resolution,
     `from_pretrained` and processors run the exported pi0.5 to the chunk vlash deploys (a
     plain pi0.5 silently ignored the projection before `vlash_pi05`)."""
     kind, _, loaded, _, exported = trained
-    if kind != "pi05":
-        pytest.skip("the state projection is pi0.5's")
     config = PreTrainedConfig.from_pretrained(str(exported))
     with tiny_gemma(kind):
         policy = get_policy_class(config.type).from_pretrained(str(exported))
@@ -224,6 +223,7 @@ def test_lerobots_own_loading_of_a_pi05_export_gives_vlash_actions(trained):
         policy.forward(batch)
 
 
+@pytest.mark.parametrize("trained", ["pi05"], indirect=True)
 def test_lerobot_refuses_a_pi05_export_until_its_plugin_discovery_registers_it(trained):
     """A bare LeRobot process: the unknown type is an error, never a pi0.5 run without its
     projection; after LeRobot's own plugin discovery (the lerobot_policy_vlash distribution,
@@ -232,34 +232,28 @@ def test_lerobot_refuses_a_pi05_export_until_its_plugin_discovery_registers_it(t
     import sys
 
     kind, _, _, _, exported = trained
-    if kind != "pi05":
-        pytest.skip("the state projection is pi0.5's")
-    code = (
-        "from lerobot.configs.policies import PreTrainedConfig\n"
-        f"PreTrainedConfig.from_pretrained({str(exported)!r})\n"
-    )
+    code = f"""
+from lerobot.configs.policies import PreTrainedConfig
+from lerobot.policies.factory import get_policy_class
+from lerobot.utils.import_utils import register_third_party_plugins
+try:
+    PreTrainedConfig.from_pretrained({str(exported)!r})
+    print("loaded-without-plugin")
+except Exception as e:
+    print("refused:", "vlash_pi05" in str(e))
+register_third_party_plugins()
+config = PreTrainedConfig.from_pretrained({str(exported)!r})
+print(get_policy_class(config.type).__name__)
+"""
     proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=100)
-    assert proc.returncode != 0 and "vlash_pi05" in proc.stderr
-    discovered = (
-        "import sys\n"
-        "from lerobot.utils.import_utils import register_third_party_plugins\n"
-        "from lerobot.policies.factory import get_policy_class\n"
-        "register_third_party_plugins()\n"
-        + code
-        + "print(get_policy_class('vlash_pi05').__name__)\n"
-    )
-    proc = subprocess.run(
-        [sys.executable, "-c", discovered], capture_output=True, text=True, timeout=100
-    )
     assert proc.returncode == 0, proc.stderr[-2000:]
-    assert proc.stdout.split()[-1] == "VlashPi05Policy"
+    assert proc.stdout.split()[-3:] == ["refused:", "True", "VlashPi05Policy"]
 
 
+@pytest.mark.parametrize("trained", ["pi05"], indirect=True)
 def test_a_pi05_export_is_refused_where_a_plain_pi05_is_expected(trained):
     """LeRobot's pi0.5 loader would return random weights for it (strict load, caught):
     vlash's loading of a LeRobot dir checks the saved type first."""
     kind, _, _, _, exported = trained
-    if kind != "pi05":
-        pytest.skip("the state projection is pi0.5's")
     with pytest.raises(ValueError, match="holds a 'vlash_pi05' policy, not 'pi05'"):
         la.load_policy("pi05", str(exported))
