@@ -47,3 +47,16 @@ def test_calibration_fits_the_scale_and_prefers_it_over_the_sum():
 def test_calibration_shape_errors_are_clear():
     with pytest.raises(ValueError, match="expected"):
         calibrate([np.zeros((5, 3))], [np.zeros((5, 4))], SPACE)
+
+
+def test_a_known_scale_is_kept_and_the_effort_hold_is_the_rest_command():
+    states, actions = _episodes()
+    guess = ActionSpace.delta(4, effort=(3,), low=-1.0, high=1.0)
+    known = calibrate(states, actions, guess, delays=(1,), known_scale=(0.5, None, None, None))
+    assert known.scale[0] == 0.5  # kept, although the data says SCALE
+    np.testing.assert_allclose(known.scale[1:3], SCALE, rtol=1e-9)  # the others fitted
+    assert known.errors[1]["fitted"][0] > 10 * known.errors[1]["fitted"][1]  # and it shows
+    expected = float(np.median([a[0, 3] for a in actions]))
+    assert known.hold == (None, None, None, expected)
+    with pytest.raises(ValueError, match="known_scale has 2 entries"):
+        calibrate(states, actions, guess, known_scale=(1.0, 1.0))

@@ -5,7 +5,9 @@ prefixes) before it parses a command line; ``packages/lerobot_robot_vlash`` is t
 distribution (the set-up installs it). The chain a LeRobot user runs: ``lerobot-record`` two
 episodes with the scripted teleoperator -> ``lerobot-replay`` one of them (the robot's
 action log must hold the recorded actions exactly) -> ``lerobot-train`` an ACT policy on them
--> ``vlash run`` it on the simulated robot.
+-> ``vlash run`` it on the simulated robot. (That LeRobot's discovery finds the devices in
+a process that has not imported vlash: tests/policies/test_lerobot_e2e.py, in the fresh
+process it starts for the vlash_pi05 plugin.)
 """
 
 from __future__ import annotations
@@ -38,24 +40,6 @@ def lerobot_cli(name: str, *args: str, cwd: Path, timeout: float = 110) -> str:
     )  # fmt: skip
     assert proc.returncode == 0, f"{name} failed ({proc.returncode}):\n{proc.stderr[-3000:]}"
     return proc.stdout + proc.stderr
-
-
-def test_lerobots_discovery_finds_vlash_without_importing_it():
-    code = """
-import sys
-from lerobot.robots.config import RobotConfig
-from lerobot.teleoperators.config import TeleoperatorConfig
-from lerobot.utils.import_utils import register_third_party_plugins
-before = "vlash_sim" in RobotConfig.get_known_choices()
-vlash_loaded = any(m == "vlash" or m.startswith("vlash.") for m in sys.modules)
-register_third_party_plugins()
-print(before, vlash_loaded, "vlash_sim" in RobotConfig.get_known_choices(),
-      "vlash_scripted" in TeleoperatorConfig.get_known_choices())
-"""
-    out = subprocess.run(
-        [sys.executable, "-c", code], capture_output=True, text=True, timeout=100, check=True
-    ).stdout.split()
-    assert out[-4:] == ["False", "False", "True", "True"]
 
 
 def test_the_scripted_teleoperator_is_smooth_seeded_and_inside_the_joint_limits():

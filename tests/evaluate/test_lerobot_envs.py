@@ -180,12 +180,13 @@ def aloha():
     from lerobot.envs.configs import AlohaEnv
     from lerobot.envs.factory import make_env
 
+    from vlash.sim.manip.tasks import rendering_available
+
+    if not rendering_available():  # the one reason to skip; any other failure is a failure
+        pytest.skip("no offscreen GL (EGL): ALOHA cannot render headless here")
     cfg = AlohaEnv(task="AlohaTransferCube-v0", episode_length=20)
-    try:
-        envs = make_env(cfg, n_envs=1)
-        envs["aloha"][0].reset(seed=0)
-    except Exception as e:  # no headless OpenGL (EGL) on this machine
-        pytest.skip(f"ALOHA cannot render headless here: {e}")
+    envs = make_env(cfg, n_envs=1)
+    envs["aloha"][0].reset(seed=0)
     yield envs
     envs["aloha"][0].close()
 

@@ -5,6 +5,8 @@ scaled and clipped, a gripper effort, its hold value), `vlash eval` the checkpoi
 import json
 from pathlib import Path
 
+import pytest
+
 from tests.fixtures.scaled_reach import SPACE, ScriptedExpert, make
 from vlash import cli
 from vlash.evaluate import calibration
@@ -27,6 +29,14 @@ def test_record_train_eval(tmp_path):
     cal = json.loads(cal_json.read_text())
     assert cal["train_flags"][1] == "--dataset.action_scale=[0.01,0.01,0.01,1]"
     assert all(r["best"] == "fitted" and r["sum"] > 10 for r in cal["rows"])
+    # the gripper's hold value (its command at rest) comes with the flags
+    assert cal["hold"][:3] == [None] * 3 and isinstance(cal["hold"][3], float)
+    assert cal["train_flags"][-1] == f"--dataset.action_hold=[nan,nan,nan,{cal['hold'][3]:.6g}]"
+    # a known scale is kept (empty entries: fitted)
+    known = tmp_path / "known.json"
+    calibration.main([*calib_args, "--kinds=delta,delta,delta,effort", "--scale=0.02,,,",
+                      f"--json={known}"])  # fmt: skip
+    assert json.loads(known.read_text())["scale"][:3] == pytest.approx([0.02, 0.01, 0.01])
     out = tmp_path / "ckpt"
     args = [
         "train",

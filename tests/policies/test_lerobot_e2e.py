@@ -225,29 +225,41 @@ def test_lerobots_own_loading_of_a_pi05_export_gives_vlash_actions(trained):
 
 @pytest.mark.parametrize("trained", ["pi05"], indirect=True)
 def test_lerobot_refuses_a_pi05_export_until_its_plugin_discovery_registers_it(trained):
-    """A bare LeRobot process: the unknown type is an error, never a pi0.5 run without its
-    projection; after LeRobot's own plugin discovery (the lerobot_policy_vlash distribution,
-    as every LeRobot CLI runs it) the type resolves to vlash's policy class."""
+    """A bare LeRobot process (no vlash imported): the unknown type is an error, never a
+    pi0.5 run without its projection; after LeRobot's own plugin discovery (the
+    lerobot_*_vlash distributions, as every LeRobot CLI runs it) the type resolves to vlash's
+    policy class, and vlash_sim / vlash_scripted are LeRobot devices."""
     import subprocess
     import sys
 
     kind, _, _, _, exported = trained
+    # one fresh process (LeRobot's start-up is slow) also checks the robot plugin's devices
     code = f"""
+import sys
 from lerobot.configs.policies import PreTrainedConfig
 from lerobot.policies.factory import get_policy_class
+from lerobot.robots.config import RobotConfig
+from lerobot.teleoperators.config import TeleoperatorConfig
 from lerobot.utils.import_utils import register_third_party_plugins
+print("vlash-imported:", any(m == "vlash" or m.startswith("vlash.") for m in sys.modules))
+print("sim-known:", "vlash_sim" in RobotConfig.get_known_choices())
 try:
     PreTrainedConfig.from_pretrained({str(exported)!r})
     print("loaded-without-plugin")
 except Exception as e:
     print("refused:", "vlash_pi05" in str(e))
 register_third_party_plugins()
+print("sim-known:", "vlash_sim" in RobotConfig.get_known_choices(),
+      "vlash_scripted" in TeleoperatorConfig.get_known_choices())
 config = PreTrainedConfig.from_pretrained({str(exported)!r})
 print(get_policy_class(config.type).__name__)
 """
-    proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=100)
+    proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=110)
     assert proc.returncode == 0, proc.stderr[-2000:]
-    assert proc.stdout.split()[-3:] == ["refused:", "True", "VlashPi05Policy"]
+    assert proc.stdout.split()[-10:] == [
+        "vlash-imported:", "False", "sim-known:", "False", "refused:", "True",
+        "sim-known:", "True", "True", "VlashPi05Policy",
+    ]  # fmt: skip
 
 
 @pytest.mark.parametrize("trained", ["pi05"], indirect=True)

@@ -38,6 +38,9 @@ class Calibration:
     """Per action dim: the fitted scale (delta dims; the given one, or 1, elsewhere)."""
     gain: tuple[float, ...] = ()
     """Per action dim: the fitted gain (absolute dims that lag; 1 elsewhere)."""
+    hold: tuple[float | None, ...] = ()
+    """Per action dim: an effort dim's hold value (the median of each episode's first
+    command: the gripper's pose at rest, sent before any chunk); None elsewhere."""
     errors: dict[int, dict[str, list[float]]] = field(default_factory=dict)
     """Δ -> estimator -> per state dim relative error (nan where the dim never moved)."""
     dims: tuple[int, ...] = ()
@@ -131,9 +134,11 @@ def calibrate(
     actions: np.ndarray | Sequence[np.ndarray],
     space: ActionSpace,
     delays: Sequence[int] = (1, 2, 4),
+    known_scale: Sequence[float | None] | None = None,
 ) -> Calibration:
     """Fit the delta scales and compare the estimators at each Δ (see the module docstring).
-    states / actions: one episode [T, S] / [T, A], or a list of them."""
+    states / actions: one episode [T, S] / [T, A], or a list of them. known_scale: per
+    action dim, a scale the user knows (kept, not fitted; None: fit it)."""
     S, A = _episodes(states), _episodes(actions)
     if len(S) != len(A):
         raise ValueError(f"{len(S)} state episodes, {len(A)} action episodes")
@@ -144,6 +149,16 @@ def calibrate(
                 f"{space.state_dim}] and [T, {space.action_dim}]"
             )
     scale = fit_scale(S, A, space)
+    if known_scale is not None:
+        if len(known_scale) != space.action_dim:
+            raise ValueError(
+                f"known_scale has {len(known_scale)} entries, the actions have {space.action_dim}"
+            )
+        scale = tuple(f if k is None else float(k) for k, f in zip(known_scale, scale, strict=True))
+    hold = tuple(
+        float(np.median([a[0, i] for a in A if len(a)])) if k == "effort" else None
+        for i, k in enumerate(space.kinds)
+    )
     fitted = space.with_units(scale=scale)
     gain = fit_gain(S, A, fitted)
     if any(g < 1 for g in gain):
@@ -183,7 +198,7 @@ def calibrate(
             rms = np.sqrt(np.mean((y - np.concatenate(p)) ** 2, axis=0))
             rel = np.where(motion > 1e-12, rms / np.maximum(motion, 1e-12), np.nan)
             errors[d][name] = [float(v) for v in rel]
-    return Calibration(fitted=fitted, scale=scale, gain=gain, errors=errors, dims=dims)
+    return Calibration(fitted=fitted, scale=scale, gain=gain, hold=hold, errors=errors, dims=dims)
 
 
 def _as_kind(space: ActionSpace, kind: DimKind) -> ActionSpace:

@@ -2,12 +2,17 @@
 numbers (`vlash.core.calibrate`), and the `vlash train` flags of the fitted action space.
 
     python -m vlash.evaluate.calibration --repo-id ORG/NAME [--root DIR] \\
-        --kinds delta,delta,delta,effort [--low -1 --high 1] [--delays 1 2 4] [--json FILE]
+        --kinds delta,delta,delta,effort [--low -1 --high 1] [--scale 0.01,,,] \\
+        [--delays 1 2 4] [--json FILE]
+
+A known scale (``--scale``: one value, or one per dim, empty = fit) is kept instead of
+fitted; an effort dim's hold value (the gripper at rest) is printed with the flags.
 """
 
 from __future__ import annotations
 
 import argparse
+import math
 from typing import Any
 
 import numpy as np
@@ -21,6 +26,14 @@ def _floats(text: str | None, dim: int) -> tuple[float, ...] | None:
     if text is None:
         return None
     vals = [float(v) for v in text.split(",")]
+    return tuple(vals * dim) if len(vals) == 1 else tuple(vals)
+
+
+def _known_scale(text: str | None, dim: int) -> tuple[float | None, ...] | None:
+    """``--scale``: "0.01" (every dim) or "0.01,,0.01,1" (empty: fit that dim)."""
+    if text is None:
+        return None
+    vals = [None if v.strip() == "" else float(v) for v in text.split(",")]
     return tuple(vals * dim) if len(vals) == 1 else tuple(vals)
 
 
@@ -53,6 +66,10 @@ def train_flags(cal: Calibration) -> list[str]:
         flags.append(f"--dataset.action_high={lst(space.high)}")
     if space.gain is not None:
         flags.append(f"--dataset.action_gain={lst(space.gain)}")
+    if any(h is not None for h in cal.hold):  # nan: the default hold of a non-effort dim
+        flags.append(
+            f"--dataset.action_hold={lst(tuple(math.nan if h is None else h for h in cal.hold))}"
+        )
     return flags
 
 
@@ -66,6 +83,11 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--action-kind", default="delta", help="every dim, when --kinds is absent")
     p.add_argument("--low", default=None, help="clip bound(s), one or one per dim")
     p.add_argument("--high", default=None)
+    p.add_argument(
+        "--scale",
+        default=None,
+        help="known state units per action unit: one value, or one per dim (empty: fit it)",
+    )
     p.add_argument("--delays", nargs="*", type=int, default=[1, 2, 4])
     p.add_argument("--json", default=None)
     cfg = p.parse_args(argv)
@@ -80,7 +102,10 @@ def main(argv: list[str] | None = None) -> int:
     space = ActionSpace(kinds, s_dim, source).with_units(
         low=_floats(cfg.low, a_dim), high=_floats(cfg.high, a_dim)
     )
-    cal = calibrate(states, actions, space, delays=cfg.delays)
+    known = _known_scale(cfg.scale, a_dim)
+    if known is not None and len(known) != a_dim:
+        p.error(f"--scale has {len(known)} entries, the dataset's actions have {a_dim} dims")
+    cal = calibrate(states, actions, space, delays=cfg.delays, known_scale=known)
     rows: list[dict[str, Any]] = []
     for d in cfg.delays:
         row: dict[str, Any] = {"Δ": d, "best": cal.best(d)}
@@ -95,6 +120,9 @@ def main(argv: list[str] | None = None) -> int:
     )
     print(table(rows, [("Δ", "Δ")] + [(n, n) for n in names] + [("best", "best")]))
     flags = train_flags(cal)
+    for i, h in enumerate(cal.hold):
+        if h is not None:
+            print(f"effort dim {i}: hold value {h:.6g} (median first command of the episodes)")
     print("\nfitted action space for vlash train:\n  " + " \\\n  ".join(flags))
     if cfg.json:
         write_json(
@@ -104,6 +132,7 @@ def main(argv: list[str] | None = None) -> int:
                 "rows": rows,
                 "scale": cal.scale,
                 "gain": cal.gain,
+                "hold": cal.hold,
                 "errors": cal.errors,
                 "train_flags": flags,
             },
