@@ -31,15 +31,24 @@ FPS = 20
 TASK = "reach the red target"
 
 
-def lerobot_cli(name: str, *args: str, cwd: Path, timeout: float = 110) -> str:
-    """Run one of LeRobot's console scripts (a process that never imports vlash itself)."""
+def start_cli(name: str, *args: str, cwd: Path) -> subprocess.Popen:
+    """Start one of LeRobot's console scripts (a process that never imports vlash itself);
+    two run side by side where they are independent (LeRobot's start-up is most of each)."""
     env = {**os.environ, "HF_HOME": str(cwd / "hf"), "HF_HUB_OFFLINE": "1"}
-    proc = subprocess.run(
-        [str(BIN / name), *args], cwd=cwd, env=env, capture_output=True, text=True,
-        timeout=timeout,
+    return subprocess.Popen(
+        [str(BIN / name), *args], cwd=cwd, env=env, text=True,
+        stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
     )  # fmt: skip
-    assert proc.returncode == 0, f"{name} failed ({proc.returncode}):\n{proc.stderr[-3000:]}"
-    return proc.stdout + proc.stderr
+
+
+def finish(proc: subprocess.Popen, timeout: float = 150) -> str:
+    try:
+        out, _ = proc.communicate(timeout=timeout)
+    except subprocess.TimeoutExpired:
+        proc.kill()
+        out, _ = proc.communicate()
+    assert proc.returncode == 0, f"{proc.args[0]} failed ({proc.returncode}):\n{out[-3000:]}"
+    return out
 
 
 def test_the_scripted_teleoperator_is_smooth_seeded_and_inside_the_joint_limits():
@@ -82,32 +91,46 @@ def test_the_sim_robot_has_a_lerobot_camera_and_logs_what_it_executes(tmp_path):
 
 
 @pytest.fixture(scope="module")
-def recorded(tmp_path_factory) -> Path:
-    """Two 1 s episodes recorded by `lerobot-record` with the scripted teleoperator."""
+def lerobot_runs(tmp_path_factory) -> dict:
+    """LeRobot's CLIs on vlash's devices, independent ones side by side: lerobot-record (two
+    1 s episodes, the scripted teleoperator) with lerobot-teleoperate (1 s), then
+    lerobot-replay (episode 1, the robot logging what it executes) with lerobot-train (ACT,
+    2 steps) on the recording."""
     work = tmp_path_factory.mktemp("lerobot_cli")
-    out = lerobot_cli(
-        "lerobot-record",
-        "--robot.type=vlash_sim",
-        "--robot.image_size=32",
-        f"--robot.fps={FPS}",
-        f"--robot.calibration_dir={work / 'calibration'}",
-        "--teleop.type=vlash_scripted",
-        f"--teleop.fps={FPS}",
-        "--dataset.repo_id=local/vlash_sim_demo",
-        f"--dataset.root={work / 'ds'}",
-        f"--dataset.single_task={TASK}",
-        f"--dataset.fps={FPS}",
-        "--dataset.num_episodes=2",
-        "--dataset.episode_time_s=1",
-        "--dataset.reset_time_s=0",
-        "--dataset.push_to_hub=false",
-        "--dataset.video=false",
-        "--display_data=false",
-        "--play_sounds=false",
-        cwd=work,
-    )
-    assert "Recording episode 1" in out
-    return work
+    robot = ["--robot.type=vlash_sim", "--robot.image_size=32", f"--robot.fps={FPS}",
+             f"--robot.calibration_dir={work / 'calibration'}"]  # fmt: skip
+    dataset = ["--dataset.repo_id=local/vlash_sim_demo", f"--dataset.root={work / 'ds'}"]
+    record = start_cli(
+        "lerobot-record", *robot, "--teleop.type=vlash_scripted", f"--teleop.fps={FPS}",
+        *dataset, f"--dataset.single_task={TASK}", f"--dataset.fps={FPS}",
+        "--dataset.num_episodes=2", "--dataset.episode_time_s=1", "--dataset.reset_time_s=0",
+        "--dataset.push_to_hub=false", "--dataset.video=false", "--display_data=false",
+        "--play_sounds=false", cwd=work,
+    )  # fmt: skip
+    teleop_dir = work / "teleop"
+    teleop_dir.mkdir()
+    teleoperate = start_cli(
+        "lerobot-teleoperate", "--robot.type=vlash_sim", "--robot.image_size=32",
+        f"--robot.calibration_dir={teleop_dir / 'calibration'}",
+        f"--robot.action_log={teleop_dir / 'actions.jsonl'}", "--teleop.type=vlash_scripted",
+        f"--teleop.fps={FPS}", f"--fps={FPS}", "--teleop_time_s=1", cwd=teleop_dir,
+    )  # fmt: skip
+    runs = {"record": finish(record), "teleoperate": finish(teleoperate), "work": work}
+    replay = start_cli(
+        "lerobot-replay", *robot, f"--robot.action_log={work / 'replay.jsonl'}", *dataset,
+        "--dataset.episode=1", "--play_sounds=false", cwd=work,
+    )  # fmt: skip
+    train = start_cli(
+        "lerobot-train", "--policy.type=act", "--policy.device=cpu",
+        "--policy.push_to_hub=false", "--policy.pretrained_backbone_weights=null",
+        "--policy.dim_model=16", "--policy.n_heads=2", "--policy.dim_feedforward=32",
+        "--policy.n_encoder_layers=1", "--policy.n_decoder_layers=1",
+        "--policy.n_vae_encoder_layers=1", "--policy.chunk_size=8", "--policy.n_action_steps=8",
+        *dataset, "--steps=2", "--batch_size=2", "--num_workers=0", "--save_freq=2",
+        "--wandb.enable=false", f"--output_dir={work / 'train'}", cwd=work,
+    )  # fmt: skip
+    runs["replay"], runs["train"] = finish(replay), finish(train)
+    return runs
 
 
 def _episode_actions(root: Path, episode: int) -> np.ndarray:
@@ -118,69 +141,36 @@ def _episode_actions(root: Path, episode: int) -> np.ndarray:
     return np.stack(rows["action"].to_numpy()).astype(np.float32)
 
 
-def test_lerobot_record_then_replay_sends_the_recorded_actions_exactly(recorded):
-    log = recorded / "replay.jsonl"
-    lerobot_cli(
-        "lerobot-replay",
-        "--robot.type=vlash_sim",
-        "--robot.image_size=32",
-        f"--robot.fps={FPS}",
-        f"--robot.calibration_dir={recorded / 'calibration'}",
-        f"--robot.action_log={log}",
-        "--dataset.repo_id=local/vlash_sim_demo",
-        f"--dataset.root={recorded / 'ds'}",
-        "--dataset.episode=1",
-        "--play_sounds=false",
-        cwd=recorded,
-    )
-    recorded_actions = _episode_actions(recorded / "ds", 1)
+def test_lerobot_record_then_replay_sends_the_recorded_actions_exactly(lerobot_runs):
+    work = lerobot_runs["work"]
+    assert "Recording episode 1" in lerobot_runs["record"]
+    recorded_actions = _episode_actions(work / "ds", 1)
     assert recorded_actions.shape == (FPS, 2)  # 1 s at 20 fps, both joints
     replayed = np.array(
-        [[a["shoulder.pos"], a["elbow.pos"]] for a in map(json.loads, log.open())],
+        [
+            [a["shoulder.pos"], a["elbow.pos"]]
+            for a in map(json.loads, (work / "replay.jsonl").open())
+        ],
         dtype=np.float32,
     )
     np.testing.assert_array_equal(replayed, recorded_actions)
     # episode 1 continues the script (it is not a copy of episode 0)
-    assert not np.allclose(_episode_actions(recorded / "ds", 0), recorded_actions)
+    assert not np.allclose(_episode_actions(work / "ds", 0), recorded_actions)
 
 
-def test_lerobot_train_on_the_recording_then_vlash_run_drives_the_sim_with_it(recorded):
+def test_lerobot_train_on_the_recording_then_vlash_run_drives_the_sim_with_it(lerobot_runs):
     from vlash import cli
 
-    train = recorded / "train"
-    lerobot_cli(
-        "lerobot-train",
-        "--policy.type=act",
-        "--policy.device=cpu",
-        "--policy.push_to_hub=false",
-        "--policy.pretrained_backbone_weights=null",
-        "--policy.dim_model=16",
-        "--policy.n_heads=2",
-        "--policy.dim_feedforward=32",
-        "--policy.n_encoder_layers=1",
-        "--policy.n_decoder_layers=1",
-        "--policy.n_vae_encoder_layers=1",
-        "--policy.chunk_size=8",
-        "--policy.n_action_steps=8",
-        "--dataset.repo_id=local/vlash_sim_demo",
-        f"--dataset.root={recorded / 'ds'}",
-        "--steps=2",
-        "--batch_size=2",
-        "--num_workers=0",
-        "--save_freq=2",
-        "--wandb.enable=false",
-        f"--output_dir={train}",
-        cwd=recorded,
-    )
-    ckpt = train / "checkpoints" / "last" / "pretrained_model"
+    work = lerobot_runs["work"]
+    ckpt = work / "train" / "checkpoints" / "last" / "pretrained_model"
     assert (ckpt / "model.safetensors").is_file()
-    report = recorded / "run.json"
+    report = work / "run.json"
     status = cli.main(
         [
             "run",
             "--robot.type=vlash_sim",
             "--robot.image_size=32",
-            f"--robot.calibration_dir={recorded / 'calibration'}",
+            f"--robot.calibration_dir={work / 'calibration'}",
             f"--policy.path={ckpt}",
             "--policy.device=cpu",
             "--mode=vlash",
@@ -194,20 +184,8 @@ def test_lerobot_train_on_the_recording_then_vlash_run_drives_the_sim_with_it(re
     assert VlashSimRobot.last is not None and len(VlashSimRobot.last.sent) > 0
 
 
-def test_lerobot_teleoperate_drives_the_sim_headless(tmp_path):
-    log = tmp_path / "actions.jsonl"
-    lerobot_cli(
-        "lerobot-teleoperate",
-        "--robot.type=vlash_sim",
-        "--robot.image_size=32",
-        f"--robot.calibration_dir={tmp_path / 'calibration'}",
-        f"--robot.action_log={log}",
-        "--teleop.type=vlash_scripted",
-        f"--teleop.fps={FPS}",
-        f"--fps={FPS}",
-        "--teleop_time_s=1",
-        cwd=tmp_path,
-    )
+def test_lerobot_teleoperate_drives_the_sim_headless(lerobot_runs):
+    log = lerobot_runs["work"] / "teleop" / "actions.jsonl"
     executed = np.array([[a["shoulder.pos"], a["elbow.pos"]] for a in map(json.loads, log.open())])
     script = VlashScriptedTeleop(VlashScriptedTeleopConfig(fps=FPS))
     assert len(executed) >= 5  # about 20 at 20 fps, fewer on a loaded machine

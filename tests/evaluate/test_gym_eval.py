@@ -195,3 +195,36 @@ def test_an_env_without_a_success_signal_is_a_clear_error_not_zero_success():
 
 def always_one(info):
     return True
+
+
+def final_success(info):
+    """A user metric: 1.0 where the step's info says success (at an episode's last step:
+    whether it ended in success)."""
+    return np.asarray(info["is_success"], dtype=float)
+
+
+def test_a_user_metric_and_the_return_are_reported_beside_success(tmp_path, capsys):
+    expert = ScriptedExpert()
+    meta = pretrained.PolicyMeta("scripted", expert.horizon, SPACE)
+    row = gym_eval.evaluate_point(
+        make, expert, meta, "vlash", 1, 1, n=6, seed=0, max_steps=60,
+        robot_kw={"metric_fn": final_success}, task="reach",
+    )  # fmt: skip
+    # success ends an episode, so the metric at the last step is the success itself
+    assert row["metric"] == pytest.approx(row["success_rate"]) and row["success_rate"] > 0
+    assert row["mean_return"] < 0  # the env's reward is minus the distance
+    tiny_flow_checkpoint(tmp_path / "ckpt", SPACE, state_dim=4, env_dim=3)
+    out = tmp_path / "eval"
+    rc = cli.main(
+        ["eval", "--env", "tests.fixtures.scaled_reach:make", "--env-kwargs", '{"max_steps": 10}',
+         "--policy", str(tmp_path / "ckpt"), "--methods", "vlash", "--delays", "1",
+         "--horizons", "--n", "2", "--out", str(out),
+         "--metric", "tests.evaluate.test_gym_eval:final_success"]
+    )  # fmt: skip
+    assert rc == 0
+    rows = [
+        r for r in json.loads((out / "eval.json").read_text())["results"] if r["task"] != "mean"
+    ]
+    assert all(isinstance(r["metric"], float) for r in rows)
+    assert ", metric " in capsys.readouterr().out
+    assert "metric" in (out / "eval.csv").read_text().splitlines()[0]

@@ -8,7 +8,9 @@ policy any vlash checkpoint (`vlash.policies.pretrained.load`; its vlash.json ac
 units included, drives the roll-forward). Each point runs `--n` episodes as one
 gymnasium.vector.SyncVectorEnv through the runtime engine under the simulated clock
 (inference takes exactly Δ ticks); success is info["is_success"] at any step of an episode, or
-`--success module:fn` (fn(info) -> bool or [n] bools). Panels and outputs are those of
+`--success module:fn` (fn(info) -> bool or [n] bools); each point also reports the mean
+episode return and, with `--metric module:fn` (fn(info) -> float or [n] floats), the mean of
+each episode's metric at its last step. Panels and outputs are those of
 `vlash bench delays` (`vlash.sim.sweep_report`): `<out>/eval.{csv,json,png}`, a table per panel.
 Each point also reports the roll-forward monitor's worst relative error (`vlash.runtime.monitor`).
 Methods are names of the shared registry (`vlash.runtime.methods`, as in `vlash bench delays`)
@@ -31,6 +33,8 @@ import time
 from collections.abc import Callable
 from pathlib import Path
 from typing import Any
+
+import numpy as np
 
 from vlash.report import machine, write_json
 from vlash.runtime import methods as _methods
@@ -193,6 +197,7 @@ def evaluate_point(
         "ci95": _report.ci95(p, n),
         "n": n,
         "mean_return": float(robot.rewards.mean()),
+        "metric": float(np.nanmean(robot.metric)) if np.isfinite(robot.metric).any() else None,
         "env_steps": n * len(tl.ticks),
         "policy_calls": len(tl.inferences),
         "rollforward_rel_error_max": m["rollforward_rel_error_max"],
@@ -256,6 +261,11 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--task", default=None, help="language instruction handed to the policy")
     p.add_argument("--success", default=None, help="module:fn, fn(info) -> success")
     p.add_argument(
+        "--metric",
+        default=None,
+        help="module:fn, fn(info) -> float: a metric of yours, its mean at episodes' last step",
+    )
+    p.add_argument(
         "--estimator",
         default=None,
         help="module:fn, a roll-forward fn(state, pending, observation) -> state",
@@ -309,6 +319,7 @@ def main(argv: list[str] | None = None) -> int:
             raise ValueError(f"{cfg.policy} does not support rtc (guided sampling)")
         grid = points(cfg.methods, cfg.delays, cfg.horizons, cfg.horizon_delay, meta.horizon)
         success_fn = resolve_callable(cfg.success) if cfg.success else None
+        metric_fn = resolve_callable(cfg.metric) if cfg.metric else None
         estimator = resolve_callable(cfg.estimator) if cfg.estimator else None
         probe = make_env()
         spec = getattr(probe, "spec", None)
@@ -321,6 +332,7 @@ def main(argv: list[str] | None = None) -> int:
         "env_state_key": cfg.env_state_key,
         "task": cfg.task,
         "success_fn": success_fn,
+        "metric_fn": metric_fn,
     }
     name = cfg.env
     start = time.perf_counter()
@@ -347,7 +359,9 @@ def main(argv: list[str] | None = None) -> int:
         )
         results.append(r)
         print(
-            f"{method:6s} Δ={d} K={k}: success {r['success_rate']:.2f} ± {r['ci95']:.2f}"
+            f"{method:6s} Δ={d} K={k}: success {r['success_rate']:.2f} ± {r['ci95']:.2f}, "
+            f"return {r['mean_return']:.3g}"
+            + ("" if r["metric"] is None else f", metric {r['metric']:.4g}")
             + (f"  [{r['rollforward_warning']}]" if r["rollforward_warning"] else "")
         )
     wall = time.perf_counter() - start
@@ -362,6 +376,8 @@ def main(argv: list[str] | None = None) -> int:
         "success_rate",
         "ci95",
         "n",
+        "mean_return",
+        "metric",
         "rollforward_rel_error_max",
     ]
     with open(out / "eval.csv", "w", newline="") as f:

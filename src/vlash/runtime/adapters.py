@@ -130,11 +130,15 @@ class GymRobot:
         obs_fn: Callable[[Any], dict[str, np.ndarray]] | None = None,
         task: str | None = None,
         success_fn: Callable[[Mapping[str, Any]], Any] | None = None,
+        metric_fn: Callable[[Mapping[str, Any]], Any] | None = None,
     ):
         """success_fn: info dict of a step (a vector env's batched info) -> success, a bool
-        or [num_envs] bools; None: info["is_success"]."""
+        or [num_envs] bools; None: info["is_success"]. metric_fn: info dict -> a float or
+        [num_envs] floats, the user's metric; `metric` keeps each env's value at the last
+        step of its episode."""
         self.env = env
         self._success_fn = success_fn
+        self._metric_fn = metric_fn
         self._space = action_space
         self.vector = hasattr(env, "num_envs") and hasattr(env, "single_action_space")
         self._n = int(env.num_envs) if self.vector else 1
@@ -148,6 +152,8 @@ class GymRobot:
         self.last_info: dict = {}
         self.success_reported = success_fn is not None
         """Whether success means anything: a success_fn, or an info that held is_success."""
+        self.metric = np.full(self._n, np.nan)
+        """Per env: metric_fn at the last step of its episode (nan: no step, or no metric_fn)."""
 
     @property
     def num_envs(self) -> int:
@@ -167,6 +173,7 @@ class GymRobot:
         self._done[:] = False
         self._success[:] = False
         self.rewards[:] = 0.0
+        self.metric[:] = np.nan
         self._note_success(self.last_info, ~self._done)
 
     def get_observation(self) -> dict[str, Any]:
@@ -221,6 +228,9 @@ class GymRobot:
             self._obs, reward, terminated, truncated, self.last_info = self.env.step(a[0])
         self.rewards += np.where(active, np.asarray(reward, dtype=np.float64).reshape(-1), 0.0)
         self._note_success(self.last_info, active)
+        if self._metric_fn is not None:
+            value = np.asarray(self._metric_fn(self.last_info), dtype=np.float64).reshape(-1)
+            self.metric = np.where(active, np.broadcast_to(value, (self._n,)), self.metric)
         self._done |= np.asarray(terminated, dtype=bool).reshape(-1) | np.asarray(
             truncated, dtype=bool
         ).reshape(-1)
