@@ -152,7 +152,7 @@ class GymRobot:
         self.last_info: dict = {}
         self.success_reported = success_fn is not None
         """Whether success means anything: a success_fn, or an info that held is_success."""
-        self.metric = np.full(self._n, np.nan)
+        self.metric: np.ndarray = np.full(self._n, np.nan)
         """Per env: metric_fn at the last step of its episode (nan: no step, or no metric_fn)."""
 
     @property
