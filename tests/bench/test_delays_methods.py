@@ -4,7 +4,6 @@ rows carrying seeds and budgets, and --help naming every valid method."""
 
 from __future__ import annotations
 
-import contextlib
 import json
 import signal
 import subprocess
@@ -14,6 +13,8 @@ import time
 import numpy as np
 import pytest
 
+from tests.procs import alive as _alive
+from tests.procs import children as _children
 from vlash.bench import delays, delays_train
 from vlash.runtime import methods
 from vlash.sim.tasks.base import ArmTask
@@ -302,26 +303,6 @@ def test_ship_copies_what_loading_needs_and_the_sweep_runs_on_it(seeds, tmp_path
         ship.ship(tmp_path / "o", tmp_path / "x")
     assert ship.main([str(seeds[1]), str(tmp_path / "cli")]) == 0  # the command line
     assert (tmp_path / "cli" / "goalie-delta-plain-a2c2-naive" / a2c2.WEIGHTS).is_file()
-
-
-def _children(pid: int) -> list[int]:
-    from pathlib import Path
-
-    out: list[int] = []
-    for task in Path(f"/proc/{pid}/task").glob("*"):
-        with contextlib.suppress(OSError):
-            out += [int(c) for c in (task / "children").read_text().split()]
-    return out
-
-
-def _alive(pid: int) -> bool:
-    from pathlib import Path
-
-    try:
-        stat = Path(f"/proc/{pid}/stat").read_text()
-    except OSError:
-        return False
-    return stat.rsplit(")", 1)[1].split()[0] != "Z"  # a zombie has stopped running
 
 
 @pytest.mark.skipif(not sys.platform.startswith("linux"), reason="reads /proc")

@@ -11,6 +11,8 @@ from pathlib import Path
 
 import pytest
 
+from tests.procs import alive as _alive
+
 ROOT = Path(__file__).resolve().parents[2]
 
 WORKER_PARENT = """
@@ -31,14 +33,6 @@ child = subprocess.Popen([sys.executable, "-c", "import time; time.sleep(120)"],
 print(child.pid, flush=True)
 time.sleep(120)
 """
-
-
-def _alive(pid: int) -> bool:
-    try:
-        stat = Path(f"/proc/{pid}/stat").read_text()
-    except OSError:
-        return False
-    return stat.rsplit(")", 1)[1].split()[0] != "Z"  # a zombie has stopped running
 
 
 def _child_outlives_a_killed_parent(script: str) -> bool:
