@@ -190,3 +190,23 @@ def test_lerobot_teleoperate_drives_the_sim_headless(lerobot_runs):
     script = VlashScriptedTeleop(VlashScriptedTeleopConfig(fps=FPS))
     assert len(executed) >= 5  # about 20 at 20 fps, fewer on a loaded machine
     np.testing.assert_allclose(executed, [script.target(i) for i in range(len(executed))])
+
+
+def test_vlash_run_registers_device_plugins_only_and_a_policy_plugin_on_first_need():
+    """`vlash run` imports LeRobot's device plugins before parsing; a policy plugin (pi0.5's
+    costs ~10 s: transformers) only when a checkpoint's type needs it. The README sim
+    example's first action came 20 s after start when every plugin was imported."""
+    code = """
+import sys
+from vlash.deploy.config import register_lerobot_devices
+from lerobot.robots.config import RobotConfig
+register_lerobot_devices()
+print("sim:", "vlash_sim" in RobotConfig.get_known_choices())
+print("policy-plugin:", "lerobot_policy_vlash" in sys.modules)
+from vlash.policies.lerobot_adapters import policy_class
+print(policy_class("vlash_pi05").__name__)
+"""
+    out = subprocess.run(
+        [sys.executable, "-c", code], capture_output=True, text=True, timeout=110, check=True
+    ).stdout.split()
+    assert out[-5:] == ["sim:", "True", "policy-plugin:", "False", "VlashPi05Policy"]

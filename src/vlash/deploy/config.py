@@ -6,7 +6,6 @@ registry (every LeRobot robot, third-party ``lerobot_robot_*`` plugins, and ``vl
 
 from __future__ import annotations
 
-import importlib
 import logging
 import math
 from dataclasses import dataclass, field
@@ -43,17 +42,30 @@ LEROBOT_DEVICE_MODULES = (
 ``lerobot-rollout`` imports), so ``--robot.type`` / ``--robot.cameras`` know them."""
 
 
+DEVICE_PLUGIN_PREFIXES = ("lerobot_robot_", "lerobot_camera_", "lerobot_teleoperator_")
+"""LeRobot's plugin rule (a distribution of that name is imported), for devices only: a
+policy plugin can cost seconds to import (pi0.5's brings transformers), and `vlash run`
+registers one only when a checkpoint needs it (`vlash.policies.lerobot_adapters.policy_class`)."""
+
+
 def register_lerobot_devices() -> None:
     """Register LeRobot's robots and cameras and the installed ``lerobot_robot_*`` /
-    ``lerobot_camera_*`` plugins in LeRobot's registries (before parsing a RunConfig)."""
-    from lerobot.utils.import_utils import register_third_party_plugins
+    ``lerobot_camera_*`` / ``lerobot_teleoperator_*`` plugins in LeRobot's registries (before
+    parsing a RunConfig)."""
+    import importlib.metadata
 
     for name in LEROBOT_DEVICE_MODULES:
         try:
             importlib.import_module(name)
         except Exception as e:  # a robot whose optional SDK is broken must not block others
             log.debug("could not import %s: %s", name, e)
-    register_third_party_plugins()
+    for dist in importlib.metadata.distributions():
+        name = dist.metadata.get("Name") or ""
+        if name.startswith(DEVICE_PLUGIN_PREFIXES):
+            try:
+                importlib.import_module(name)
+            except Exception:  # as LeRobot does: a broken plugin is logged, the rest work
+                log.exception("could not import the LeRobot plugin %s", name)
 
 
 @dataclass

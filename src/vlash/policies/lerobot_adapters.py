@@ -235,6 +235,11 @@ def policy_class(policy_type: str) -> type:
     from lerobot.configs.policies import PreTrainedConfig
     from lerobot.policies.factory import get_policy_class
 
+    if policy_type not in PreTrainedConfig.get_known_choices():
+        # a plugin's type (lerobot_policy_*, vlash_pi05 included): registered on first need
+        from lerobot.utils.import_utils import register_third_party_plugins
+
+        register_third_party_plugins()
     known = sorted(PreTrainedConfig.get_known_choices())
     if policy_type not in known:
         raise ValueError(f"{policy_type!r} is not a LeRobot policy type; LeRobot knows {known}")
