@@ -253,17 +253,20 @@ def _stats_of(pipeline: Any) -> dict[str, Any]:
     return {}
 
 
-def _check_saved_type(policy_type: str, pretrained_path: str) -> None:
-    """A local checkpoint of another LeRobot type is refused: LeRobot's pi0.5 loader, given
-    a dir whose weights it cannot load strictly, prints a warning and returns a policy with
-    random weights."""
+def saved_type(pretrained_path: str | Any) -> str | None:
+    """The LeRobot type a local checkpoint's config.json names; None for a hub id."""
     import json
     from pathlib import Path
 
     config = Path(pretrained_path) / "config.json"
-    if not config.is_file():
-        return  # a hub id: LeRobot resolves it
-    saved = json.loads(config.read_text()).get("type")
+    return json.loads(config.read_text()).get("type") if config.is_file() else None
+
+
+def _check_saved_type(policy_type: str, pretrained_path: str) -> None:
+    """A local checkpoint of another LeRobot type is refused: LeRobot's pi0.5 loader, given
+    a dir whose weights it cannot load strictly, prints a warning and returns a policy with
+    random weights."""
+    saved = saved_type(pretrained_path)
     if saved is not None and saved != policy_type:
         hint = (
             " (pi0.5 with vlash's state projection: load it with vlash.policies.pretrained.load "

@@ -405,17 +405,15 @@ def _build_lerobot(
     from vlash.policies import lerobot_adapters as _la
     from vlash.policies import lerobot_rtc as _lrtc
 
-    projection: Any = None
-    lerobot_type = json.loads((d / CONFIG_FILE).read_text()).get("type")
+    lerobot_type = _la.saved_type(d) or meta.policy_type
     if lerobot_type == "vlash_pi05":  # pi0.5 with the state projection in its weights
-        from vlash.policies.vlash_pi05 import configuration_vlash_pi05  # registers the type
-
-        policy, pre, post = _la.load_policy(configuration_vlash_pi05.TYPE, str(d))
+        from vlash.policies.vlash_pi05 import configuration_vlash_pi05  # noqa: F401 (registers)
+    policy, pre, post = _la.load_policy(lerobot_type, str(d))
+    projection: Any = None
+    if lerobot_type == "vlash_pi05":
         projection = typing.cast(Any, policy).state_projection.eval()
-    else:
-        policy, pre, post = _la.load_policy(meta.policy_type, str(d))
-        if meta.policy_type == "pi05":  # an export from before vlash_pi05: its own file
-            projection = _la.load_state_projection(d, policy)
+    elif meta.policy_type == "pi05":  # an export from before vlash_pi05: its own file
+        projection = _la.load_state_projection(d, policy)
     rtc = _lrtc.ExactRTCConfig(
         **{k[len("rtc_") :]: v for k, v in overrides.items() if k.startswith("rtc_")}
     )

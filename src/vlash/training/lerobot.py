@@ -177,17 +177,18 @@ def export_lerobot(module: Any, directory: Path, meta: _pretrained.PolicyMeta) -
     """A trainable's LeRobot policy (LoRA merged) + its processors + vlash.json in LeRobot's
     checkpoint layout; a pi0.5 with the state projection as type ``vlash_pi05``."""
     policy = _lora.merged_copy(module.policy)
-    policy.save_pretrained(str(directory))
+    projection = getattr(module, "state_projection", None)
+    if projection is None:
+        policy.save_pretrained(str(directory))
+    else:  # its own LeRobot type: LeRobot cannot run it without the projection
+        from vlash.policies.vlash_pi05 import modeling_vlash_pi05
+
+        modeling_vlash_pi05.save_pretrained(policy, projection, directory)
     for proc in (module.preprocessor, module.postprocessor):
         if proc is not None:
             proc.save_pretrained(str(directory))
     if _lora.is_lora(module.policy):
         _lora.save_adapters(module.policy, directory / "adapter")
-    projection = getattr(module, "state_projection", None)
-    if projection is not None:  # its own LeRobot type: LeRobot cannot run it without it
-        from vlash.policies.vlash_pi05.modeling_vlash_pi05 import convert_export
-
-        convert_export(directory, projection)
     _pretrained.write_meta(directory, meta)
 
 

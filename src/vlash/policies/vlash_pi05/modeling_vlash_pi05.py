@@ -70,23 +70,22 @@ class VlashPi05Policy(PI05Policy):
         )
 
 
-def convert_export(directory: Any, projection: nn.Module) -> None:
-    """Turn a saved pi0.5 dir (``PI05Policy.save_pretrained``) into a ``vlash_pi05`` one: the
-    config's type, and the projection's weights in model.safetensors under
-    `PROJECTION_KEY` (LeRobot's loader loads strictly: a pi0.5 loader refuses the extra
-    keys instead of running without them)."""
+def save_pretrained(policy: PI05Policy, projection: nn.Module, directory: Any) -> None:
+    """Save a pi0.5 (``PI05Policy``) and `projection` as one ``vlash_pi05`` dir: the
+    projection rides in the model's own save under `PROJECTION_KEY` (written once; LeRobot's
+    loader loads strictly, so a pi0.5 loader refuses the extra keys instead of running
+    without them), then the config's type is set."""
     import json
     from pathlib import Path
 
-    import safetensors.torch
-
-    d = Path(directory)
-    config = json.loads((d / "config.json").read_text())
-    if config.get("type") not in ("pi05", TYPE):
-        raise ValueError(f"{d} holds a {config.get('type')!r} policy, not pi0.5")
+    if not isinstance(policy, PI05Policy):
+        raise ValueError(f"a state projection is pi0.5's, not {type(policy).__name__}'s")
+    policy.model.vlash_state_projection = projection
+    try:
+        policy.save_pretrained(str(directory))
+    finally:
+        del policy.model.vlash_state_projection  # the caller's policy stays a pi0.5
+    config_file = Path(directory) / "config.json"
+    config = json.loads(config_file.read_text())
     config["type"] = TYPE
-    (d / "config.json").write_text(json.dumps(config, indent=4))
-    weights = safetensors.torch.load_file(str(d / "model.safetensors"))
-    for name, value in projection.state_dict().items():
-        weights[f"{PROJECTION_KEY}.{name}"] = value.detach().cpu().contiguous()
-    safetensors.torch.save_file(weights, str(d / "model.safetensors"), metadata={"format": "pt"})
+    config_file.write_text(json.dumps(config, indent=4))
