@@ -15,6 +15,8 @@ from lerobot.robots.config import RobotConfig
 
 JOINTS: tuple[str, ...] = ("shoulder", "elbow")
 """The simulated arm's joints: features ``shoulder.pos`` and ``elbow.pos``."""
+MOTORS: tuple[str, ...] = tuple(f"{j}.pos" for j in JOINTS)
+"""The robot's state and action features (and its teleoperator's actions), in joint order."""
 
 
 @RobotConfig.register_subclass("vlash_sim")

@@ -28,7 +28,7 @@ from lerobot.robots.robot import Robot
 from lerobot.utils.errors import DeviceAlreadyConnectedError, DeviceNotConnectedError
 
 from vlash.sim import tasks as _tasks
-from vlash.sim.config_lerobot_robot import JOINTS, VlashSimRobotConfig
+from vlash.sim.config_lerobot_robot import MOTORS, VlashSimRobotConfig
 
 EPISODE_STEPS = 10**9
 """A robot has no episodes: the task's world runs until the robot is disconnected."""
@@ -103,7 +103,7 @@ class VlashSimRobot(Robot):
     # ---- features -----------------------------------------------------------------------
     @property
     def _motors(self) -> list[str]:
-        return [f"{j}.pos" for j in JOINTS]
+        return list(MOTORS)
 
     @property
     def observation_features(self) -> dict:

@@ -10,13 +10,15 @@ two recordings with one seed hold the same actions.
 
 from __future__ import annotations
 
+import bisect
+
 import numpy as np
 from lerobot.teleoperators.teleoperator import Teleoperator
 from lerobot.utils.errors import DeviceAlreadyConnectedError, DeviceNotConnectedError
 
 from vlash.sim import arm as _arm
 from vlash.sim import tasks as _tasks
-from vlash.sim.config_lerobot_robot import JOINTS
+from vlash.sim.config_lerobot_robot import MOTORS
 from vlash.sim.config_lerobot_teleop import VlashScriptedTeleopConfig
 
 SPEED_MARGIN = 0.9
@@ -54,12 +56,8 @@ class VlashScriptedTeleop(Teleoperator):
         """Seconds at which the move away from waypoint k starts."""
 
     @property
-    def _motors(self) -> list[str]:
-        return [f"{j}.pos" for j in JOINTS]
-
-    @property
     def action_features(self) -> dict:
-        return dict.fromkeys(self._motors, float)
+        return dict.fromkeys(MOTORS, float)
 
     @property
     def feedback_features(self) -> dict:
@@ -85,9 +83,9 @@ class VlashScriptedTeleop(Teleoperator):
     def configure(self) -> None:
         pass
 
-    def _extend(self, k: int) -> None:
-        """Draw waypoints until segment k (waypoint k -> k + 1) exists."""
-        while len(self._waypoints) <= k + 1:
+    def _extend(self, t: float) -> None:
+        """Draw waypoints until the script reaches past `t` seconds."""
+        while self._starts[-1] <= t:
             offset = self._rng.uniform(-1.0, 1.0, size=2) * self.config.amplitude
             q = np.clip(self._home + offset, self._arm.joint_low, self._arm.joint_high)
             # the segment lasts segment_s, or longer where the arm could not follow: a
@@ -101,12 +99,8 @@ class VlashScriptedTeleop(Teleoperator):
     def target(self, tick: int) -> np.ndarray:
         """The joint target [2] of tick `tick` (0: the home pose)."""
         t = tick / self.config.fps
-        k = 0
-        while True:
-            self._extend(k)
-            if t < self._starts[k + 1]:
-                break
-            k += 1
+        self._extend(t)
+        k = bisect.bisect_right(self._starts, t) - 1  # the segment t falls in
         a, b = self._waypoints[k], self._waypoints[k + 1]
         frac = (t - self._starts[k]) / (self._starts[k + 1] - self._starts[k])
         return a + (b - a) * minimum_jerk(frac)
@@ -116,7 +110,7 @@ class VlashScriptedTeleop(Teleoperator):
             raise DeviceNotConnectedError(f"{self} is not connected")
         q = self.target(self._tick)
         self._tick += 1
-        return {m: float(v) for m, v in zip(self._motors, q, strict=True)}
+        return {m: float(v) for m, v in zip(MOTORS, q, strict=True)}
 
     def send_feedback(self, feedback: dict) -> None:
         pass  # a script has no motors to drive
