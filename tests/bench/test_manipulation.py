@@ -65,6 +65,7 @@ def test_bench_manipulation_end_to_end(tmp_path, capsys):
     )  # fmt: skip
     assert rc == 0
     payload = json.loads((tmp_path / "m.json").read_text())
+    assert payload["command"].startswith("vlash bench manipulation --tasks pick_place --delays 1")
     rows = payload["results"]
     assert all(set(r) >= ROW_KEYS for r in rows)
     small = {(r["method"], r["delay"], r["q"]) for r in rows if r["policy"] == "small_vla"}
@@ -79,8 +80,8 @@ def test_bench_manipulation_end_to_end(tmp_path, capsys):
     planner = {r["method"] for r in rows if r["policy"] == "planner"}
     assert planner == {"sync", "naive", "vlash", "vlash_lag"}
     assert {t["policy"] for t in payload["targets"]} == {"small_vla", "planner"}
-    for png in payload["plots"]:
-        assert os.path.getsize(png) > 10_000
+    for png in payload["plots"]:  # written portable (`<tmp>/...`): look beside --out
+        assert os.path.getsize(out / os.path.basename(png)) > 10_000
     assert "target [planner]" in capsys.readouterr().out
 
 
@@ -101,7 +102,8 @@ def test_bench_manipulation_train_end_to_end(tmp_path):
     )  # fmt: skip
     assert rc == 0
     payload = json.loads((tmp_path / "m.json").read_text())
-    assert payload["checkpoints"] == [str(out / "checkpoints" / f"seed{t}") for t in (0, 1)]
+    sets = [c.split("/")[-2:] for c in payload["checkpoints"]]  # paths written portable
+    assert sets == [["checkpoints", f"seed{t}"] for t in (0, 1)]
     runs = {f"seed{t}/{p}-{v}" for t in (0, 1) for p in bench.LEARNED for v in bench.VARIANTS}
     assert set(payload["training"]) >= runs
     assert all(payload["training"][r]["steps"] == 2 for r in runs)

@@ -1,5 +1,5 @@
-"""The README's equal-terms table is `vlash.bench.methods_report` of the shipped
-`docs/results/bench_methods.json`: regenerated here, it must match the README byte for byte."""
+"""`vlash.bench.methods_report`: the equal-terms tables of a study JSON, and the merge of one
+run per chunk size (the page's agreement with the shipped JSON: tests/bench/test_doc_tables.py)."""
 
 from __future__ import annotations
 
@@ -11,18 +11,6 @@ import pytest
 from vlash.bench import methods_report
 
 ROOT = Path(__file__).resolve().parents[2]
-RESULTS = ROOT / "docs" / "results" / "bench_methods.json"
-
-
-def _between_markers(text: str) -> str:
-    begin = text.index(methods_report.BEGIN) + len(methods_report.BEGIN)
-    return text[begin : text.index(methods_report.END)].strip("\n") + "\n"
-
-
-def test_readme_table_is_the_report_of_the_results_file():
-    payload = json.loads(RESULTS.read_text())
-    readme = (ROOT / "README.md").read_text()
-    assert _between_markers(readme) == methods_report.tables(payload)
 
 
 def test_report_marks_the_best_non_sync_method_per_delay():

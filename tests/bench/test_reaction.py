@@ -1,4 +1,5 @@
 import json
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -201,3 +202,10 @@ def test_training_time_rtc_modes_and_their_inference_ratio_to_sync(tmp_path):
         "rtc_train",
         "vlash_rtc_train",
     }
+
+
+def test_plot_draws_the_shipped_json(tmp_path):
+    root = Path(__file__).resolve().parents[2]
+    payload = json.loads((root / "docs/results/bench_reaction.json").read_text())
+    out = reaction.plot(payload, tmp_path / "r.png")
+    assert out.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n" and out.stat().st_size > 10_000

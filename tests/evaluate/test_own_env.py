@@ -1,4 +1,4 @@
-"""The README's "Your own environment" path on the scaled-reach fixture: record demos into a
+"""The "Your own environment" path (docs/own-env.md) on the scaled-reach fixture: record demos into a
 LeRobotDataset, `vlash train` the flow policy on it with a per-dim action space (delta xyz
 scaled and clipped, a gripper effort, its hold value), `vlash eval` the checkpoint."""
 

@@ -2,9 +2,14 @@
 
 from __future__ import annotations
 
+import json
+from pathlib import Path
+
 from vlash.bench import serve as bench
 from vlash.runtime.server import PolicyServer
 from vlash.serve import command
+
+SHIPPED = "docs/results/bench_serve.json"
 
 
 def test_malformed_messages_all_get_error_replies_and_the_server_serves_on(tmp_path):
@@ -26,3 +31,15 @@ def test_lerobot_figures_from_the_anchor_results_are_labelled():
     if "obs_to_action_p50_ms" in out:
         keys = {"obs_to_action_p99_ms", "overhead_p50_ms", "ticks_executed_frac", "bytes_per_obs"}
         assert keys <= set(out) and "NOT measured" in out["notes"]
+
+
+def test_plot_draws_the_shipped_json(tmp_path):
+    payload = json.loads((Path(__file__).resolve().parents[2] / SHIPPED).read_text())
+    out = bench.plot(payload, tmp_path / "s.png")
+    assert out.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n" and out.stat().st_size > 10_000
+    # the stand-in's payload (one camera, no `by_camera`, LeRobot not measured) draws too
+    one = {
+        "vlash": payload["vlash"],
+        "lerobot": payload["lerobot"] | {"measured_in_this_run": False},
+    }
+    assert bench.plot(one, tmp_path / "one.png").stat().st_size > 10_000

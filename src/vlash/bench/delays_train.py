@@ -60,7 +60,7 @@ DISTURBANCE = 0.25
 experts (`python -m vlash.sim.delay_sweep --disturbance ...`): at 0.25 the naive expert still
 fails at Δ >= 2 while an execution-time-aware expert stays within a few points of sync for
 Δ <= 2; at 1 even that expert is 10 points below sync at Δ = 2 and 33 at Δ = 4, so no policy
-could meet the benchmark's targets (docs: README, "Success vs delay")."""
+could meet the benchmark's targets (docs/benchmarks/delays.md)."""
 VARIANTS = {"plain": 0, "offsets": 4, "rtc_train": 0, "offsets_rtc_train": 4}
 """variant -> max_offset used in training."""
 RTC_TRAIN_DELAY = {"rtc_train": 4, "offsets_rtc_train": 4}

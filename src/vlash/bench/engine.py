@@ -50,6 +50,11 @@ class MatmulPolicy:
     def __call__(self) -> MatmulPolicy:
         return self
 
+    def describe(self) -> dict[str, int]:
+        """The shape that makes it what it is, for the results file (its fields only: the
+        cached weights are not a description)."""
+        return {f.name: getattr(self, f.name) for f in dataclasses.fields(self)}
+
     @functools.cached_property
     def _weights(self) -> tuple[list[Any], Any]:
         """Built on first use (in the process that runs the policy), then cached."""
@@ -311,7 +316,7 @@ def main(argv: list[str] | None = None) -> int:
         "benchmark": "engine",
         "machine": machine(),
         "fps": args.fps,
-        "policy": dataclasses.asdict(policy) | {"target_ms": args.inference_ms},
+        "policy": policy.describe() | {"target_ms": args.inference_ms, "threads": 1},
         "vlash_overhead_ratio": ratio,
         "overhead": overhead,
         "jitter_p99_ms": {k: v["jitter_p99_ms"] for k, v in tuned_runs.items()},

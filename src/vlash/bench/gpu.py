@@ -23,7 +23,6 @@ from __future__ import annotations
 import argparse
 import contextlib
 import importlib
-import json
 import math
 import platform
 import statistics
@@ -45,6 +44,7 @@ from vlash.core import features as _features
 from vlash.core import rtc as _rtc
 from vlash.data import offsets as _offsets
 from vlash.policies import lerobot_rtc as _lrtc
+from vlash.report import write_json
 
 ModelName = Literal["pi05", "smolvla"]
 IMAGE_KEY = "observation.images.base_0_rgb"
@@ -652,8 +652,7 @@ def main(argv: list[str] | None = None) -> int:
         return 2
     result = run(cfg)
     print(table(result))
-    if path:
-        Path(path).write_text(json.dumps(result, indent=2, default=str))
+    write_json(path, result)
     return 0
 
 

@@ -47,12 +47,20 @@ task was completed at, and that in seconds at the task's 20 fps), plus `targets`
 three comparisons, computed from the rows) and a PNG of success and completion time vs q.
 `--quick`: the shipped checkpoint sets, Δ in {0, 2}, q in {1, 2}, 8 episodes a point (the
 small VLA: 4 envs per set, on pick_place only; the planner: 8 envs on all three tasks).
+
+A grid split over several runs (by methods or tasks, e.g. one per core) is joined with
+`vlash bench manipulation merge A.json B.json ... --out FILE.json` (`merge`): rows
+concatenated, task means, targets and plot recomputed, each run's grid and command under
+`runs`.
 """
 
 from __future__ import annotations
 
 import argparse
+import json
 import math
+import shlex
+import sys
 import time
 from pathlib import Path
 from typing import Any
@@ -444,6 +452,121 @@ def targets(rows: list[dict[str, Any]], means: list[dict[str, Any]]) -> list[dic
     return out
 
 
+def policy_targets(
+    rows: list[dict[str, Any]], means: list[dict[str, Any]], policies: tuple[str, ...]
+) -> list[dict[str, Any]]:
+    """`targets` per policy, each tagged with its policy (the `targets` field of a run)."""
+    out = []
+    for x in policies:
+        mine = [r for r in rows if r["policy"] == x]
+        for g in targets(mine, [r for r in means if r["policy"] == x]):
+            out.append({"policy": x, **g})
+    return out
+
+
+MERGE_KEY = ("policy", "task", "method", "delay", "q")
+"""A point of the grid: in two inputs of `merge` it is a ValueError."""
+MERGE_SHARED = ("horizon", "K", "fps", "seed")
+"""Grid settings every input of `merge` must share (the same chunk, K rule, clock and layouts)."""
+_DERIVED = ("results", "task_means", "targets", "plots")
+
+
+def _listed(x: Any) -> list[Any]:
+    """A field that older runs wrote as one string and newer ones as a list, as a list."""
+    return [] if x is None else [x] if isinstance(x, str) else list(x)
+
+
+def merge(payloads: list[dict[str, Any]], names: list[str]) -> dict[str, Any]:
+    """One results file from several `vlash bench manipulation --json` runs of one grid split
+    by methods or tasks (e.g. two runs side by side, one per core): the rows concatenated in
+    input order (a point, `MERGE_KEY`, in two inputs is a ValueError, as are inputs whose grid
+    settings `MERGE_SHARED` differ), the task means and targets recomputed from the merged
+    rows as a single run computes them, every input's own fields but its rows kept under
+    `runs` (its grid, command, checkpoints, wall time, machine), `checkpoints` the inputs'
+    united, `wall_s` their sum (the runs may have overlapped), `machine` only when every
+    input ran on the same one. `plots` is empty: `merge_main` draws them."""
+    if not payloads or len(payloads) != len(names):
+        raise ValueError("merge needs one name per input, and at least one input")
+    first_grid: dict[str, Any] | None = None
+    seen: set[tuple] = set()
+    rows: list[dict[str, Any]] = []
+    for name, pl in zip(names, payloads, strict=True):
+        if "grid" not in pl:
+            raise ValueError(f"{name} has no grid: not a single `vlash bench manipulation` run")
+        grid = pl["grid"]
+        if first_grid is None:
+            first_grid = grid
+        for k in MERGE_SHARED:
+            if grid.get(k) != first_grid.get(k):
+                raise ValueError(
+                    f"{name}: grid {k} = {grid.get(k)!r}, the first input's is {first_grid.get(k)!r}"
+                )
+        for r in pl["results"]:
+            key = tuple(r.get(k) for k in MERGE_KEY)
+            if key in seen:
+                raise ValueError(f"point {dict(zip(MERGE_KEY, key, strict=True))} is in two inputs")
+            seen.add(key)
+            rows.append(r)
+    policies = tuple(dict.fromkeys(r["policy"] for r in rows))
+    means = task_mean_rows(rows)
+    out: dict[str, Any] = {
+        "benchmark": "manipulation",
+        "checkpoints": list(
+            dict.fromkeys(c for pl in payloads for c in _listed(pl.get("checkpoints")))
+        ),
+        "runs": [
+            {"file": n, **{k: v for k, v in pl.items() if k not in _DERIVED}}
+            for n, pl in zip(names, payloads, strict=True)
+        ],
+        "results": rows,
+        "task_means": means,
+        "targets": policy_targets(rows, means, policies),
+        "plots": [],
+        "wall_s": round(sum(float(pl.get("wall_s") or 0.0) for pl in payloads), 1),
+    }
+    machines = [pl.get("machine") for pl in payloads]
+    if machines[0] is not None and all(m == machines[0] for m in machines):
+        out["machine"] = machines[0]
+    return out
+
+
+def merge_main(argv: list[str]) -> int:
+    """`vlash bench manipulation merge A.json B.json ... --out FILE.json`: `merge`, then one
+    PNG per policy beside the output (FILE.png for one policy, FILE-{policy}.png for more)."""
+    p = argparse.ArgumentParser(
+        prog="vlash bench manipulation merge", description=(merge.__doc__ or "").splitlines()[0]
+    )
+    p.add_argument("inputs", nargs="+", type=Path, help="`vlash bench manipulation --json` files")
+    p.add_argument("--out", required=True, type=Path, help="the merged JSON")
+    p.add_argument(
+        "--plot-delay", type=int, default=2, help="Δ of the plots (else the largest run)"
+    )
+    p.add_argument("--no-plot", action="store_true", help="write no PNG")
+    a = p.parse_args(argv)
+    payloads = [json.loads(f.read_text()) for f in a.inputs]
+    try:
+        merged = merge(payloads, [f.name for f in a.inputs])
+    except ValueError as e:
+        p.error(str(e))
+    if not a.no_plot:
+        rows = merged["results"]
+        delays = sorted({r["delay"] for r in rows})
+        delay = a.plot_delay if a.plot_delay in delays else max(delays)
+        policies = list(dict.fromkeys(r["policy"] for r in rows))
+        for x in policies:
+            png = (
+                a.out.with_suffix(".png")
+                if len(policies) == 1
+                else a.out.with_name(f"{a.out.stem}-{x}.png")
+            )
+            png.parent.mkdir(parents=True, exist_ok=True)
+            plot([r for r in rows if r["policy"] == x], png, delay, title=x)
+            merged["plots"].append(str(png))
+    write_json(a.out, merged)
+    print(f"{len(merged['results'])} rows from {len(payloads)} runs -> {a.out}")
+    return 0
+
+
 def plot(rows: list[dict[str, Any]], path: Path, delay: int, title: str = "") -> None:
     """Success (top) and completion time (bottom) vs q per method at Δ = `delay`, one column
     per task and one for the mean; sync at Δ = 0 dotted for reference."""
@@ -593,6 +716,9 @@ def train(
 
 
 def main(argv: list[str] | None = None) -> int:
+    argv = sys.argv[1:] if argv is None else list(argv)
+    if argv[:1] == ["merge"]:
+        return merge_main(argv[1:])
     p = argparse.ArgumentParser(prog="vlash bench manipulation", description=__doc__.split("\n")[0])
     p.add_argument(
         "--quick",
@@ -692,11 +818,7 @@ def main(argv: list[str] | None = None) -> int:
         policies=policies, min_k=a.min_k,
     )  # fmt: skip
     means = task_mean_rows(rows)
-    goals = []
-    for x in policies:
-        mine = [r for r in rows if r["policy"] == x]
-        for g in targets(mine, [r for r in means if r["policy"] == x]):
-            goals.append({"policy": x, **g})
+    goals = policy_targets(rows, means, policies)
     a.out.mkdir(parents=True, exist_ok=True)
     plot_delay = a.plot_delay if a.plot_delay in delays else max(delays)
     pngs = []
@@ -706,6 +828,7 @@ def main(argv: list[str] | None = None) -> int:
         pngs.append(str(png))
     payload = {
         "benchmark": "manipulation",
+        "command": shlex.join(["vlash", "bench", "manipulation", *argv]),
         "checkpoints": [str(c) for c in ckpt],
         "grid": {
             "tasks": tasks if isinstance(tasks, dict) else {p: tasks for p in policies},

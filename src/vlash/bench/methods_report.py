@@ -6,8 +6,8 @@ budgets behind it. `merge` joins the sweeps of one study run per chunk size into
     python -m vlash.bench.methods_report docs/results/bench_methods.json
     python -m vlash.bench.methods_report merge H8.json H16.json --out docs/results/bench_methods.json
 
-The README's results table is this output between its `<!-- bench_methods -->` markers; a
-test regenerates it from the JSON and fails when they differ.
+docs/benchmarks/methods.md shows this output (the `methods_study` table of
+`vlash.bench.doc_tables`); a test regenerates it from the JSON and fails when they differ.
 """
 
 from __future__ import annotations
@@ -17,7 +17,6 @@ import json
 from pathlib import Path
 from typing import Any
 
-BEGIN, END = "<!-- bench_methods:begin -->", "<!-- bench_methods:end -->"
 AXES = ("suite", "action_kind", "observation", "chunk", "latency_model")
 
 

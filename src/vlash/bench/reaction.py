@@ -36,12 +36,15 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
+import json
 import math
 import os
+import sys
 import time
 from collections import Counter
 from collections.abc import Sequence
 from dataclasses import dataclass
+from pathlib import Path
 from typing import Any, Literal
 
 import numpy as np
@@ -685,9 +688,63 @@ def format_report(result: dict[str, Any]) -> str:
     return "\n".join(lines)
 
 
+def plot(payload: dict[str, Any], path: str | Path) -> Path:
+    """A PNG from the JSON alone: per mode of the headline table (`modes`), the measured max
+    and mean reaction beside the tick formula's (D + 2ΔP / 2ΔP) and the paper's (D + 2L / 2L);
+    one panel per mode, each on its own scale (Sync's is ten times the others')."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    modes = payload["modes"]
+    bars = (
+        ("measured", "max_reaction_ms", "mean_reaction_ms", "tab:blue"),
+        ("tick formula", "formula_max_ms_ticks", "formula_mean_ms_ticks", "0.55"),
+        ("paper formula", "formula_max_ms", "formula_mean_ms", "0.82"),
+    )
+    fig, axes = plt.subplots(1, len(modes), figsize=(3.2 * len(modes), 3.6), squeeze=False)
+    width = 0.26
+    for ax, (mode, r) in zip(axes[0], modes.items(), strict=True):
+        for i, (label, max_key, mean_key, color) in enumerate(bars):
+            xs = np.arange(2) + (i - 1) * width
+            ys = [r.get(max_key), r.get(mean_key)]
+            for x, y in zip(xs, ys, strict=True):
+                if y is None:
+                    continue
+                ax.bar(x, y, width, color=color, label=label if x == xs[0] else None)
+                ax.annotate(
+                    f"{y:.0f}", (x, y), ha="center", va="bottom", fontsize=7,
+                    xytext=(0, 1), textcoords="offset points",
+                )  # fmt: skip
+        delay = payload.get("by_latency", {}).get(f"{r['latency_ms']:g}", {}).get(mode, {})
+        delta = delay.get("formula_delay_ticks")
+        ax.set_title(
+            f"{mode}: L = {r['latency_ms']:g} ms" + (f", Δ = {delta}" if delta else ""),
+            fontsize=10,
+        )
+        ax.set_xticks([0, 1], ["max", "mean"])
+        ax.margins(y=0.12)
+        ax.grid(axis="y", alpha=0.3)
+    axes[0][0].set_ylabel("reaction (ms)")
+    axes[0][0].legend(fontsize=7, loc="upper right")
+    fig.suptitle(
+        f"Reaction to a target jump at {payload['fps']:g} Hz "
+        f"(Sync D = {payload['execution_duration_ms']:g} ms): measured vs formulas",
+        fontsize=11,
+    )
+    fig.tight_layout()
+    from vlash.runtime.plot import save_figure
+
+    return save_figure(fig, path)
+
+
 def parse_args(argv: list[str] | None) -> tuple[BenchConfig, str | None]:
     ap = argparse.ArgumentParser(prog="vlash bench reaction", description=__doc__.split("\n\n")[0])
-    ap.add_argument("--json", default=None, help="write results here")
+    ap.add_argument("--json", default=None, help="write results here (and a PNG beside it)")
+    ap.add_argument(
+        "--plot-only", metavar="JSON", help="alone: redraw JSON's PNG (beside it), run nothing"
+    )
     ap.add_argument("--quick", action="store_true", help="6 s and 200 events per run")
     ap.add_argument("--fps", type=float, default=50.0)
     ap.add_argument("--execution-horizon", type=int, default=25)
@@ -702,6 +759,8 @@ def parse_args(argv: list[str] | None) -> tuple[BenchConfig, str | None]:
     ap.add_argument("--worker", choices=["thread", "process"], default="thread")
     ap.add_argument("--seed", type=int, default=0)
     args = ap.parse_args(argv)
+    if args.plot_only:  # main() handles it alone
+        ap.error("--plot-only JSON takes no other option")
     seconds = args.seconds or (6.0 if args.quick else 20.0)
     events = args.events or (200 if args.quick else 600)
     cfg = BenchConfig(
@@ -720,10 +779,18 @@ def parse_args(argv: list[str] | None) -> tuple[BenchConfig, str | None]:
 
 
 def main(argv: list[str] | None = None) -> int:
-    cfg, json_path = parse_args(argv)
+    args = list(sys.argv[1:] if argv is None else argv)
+    if args[:1] == ["--plot-only"]:  # --plot-only JSON: redraw JSON's PNG from it, run nothing
+        if len(args) != 2:
+            raise SystemExit("usage: vlash bench reaction --plot-only FILE.json")
+        print(plot(json.loads(Path(args[1]).read_text()), Path(args[1]).with_suffix(".png")))
+        return 0
+    cfg, json_path = parse_args(args)
     result = run(cfg)
     print(format_report(result))
     write_json(json_path, result)
+    if json_path:
+        print(f"wrote {plot(result, Path(json_path).with_suffix('.png'))}")
     return 0
 
 

@@ -620,16 +620,113 @@ def targets(out: dict[str, Any]) -> dict[str, Any]:
     }
 
 
+STACK_COLORS = {"vlash": "tab:blue", "lerobot": "tab:orange"}
+
+
+def plot(payload: dict[str, Any], path: str | Path) -> Path:
+    """A PNG from the JSON alone, per camera size and stack: the overhead (p50 solid, p99
+    light), the share of ticks executed, and the control loop's jitter p99."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    by_camera = payload.get("by_camera") or {
+        payload["vlash"].get("camera", "?"): {
+            "vlash": payload["vlash"],
+            "lerobot": payload["lerobot"],
+        }
+    }
+    cameras = list(by_camera)
+    stacks = [s for s in STACK_COLORS if any(s in by_camera[c] for c in cameras)]
+    names = {"vlash": "vlash", "lerobot": "LeRobot"}
+    fig, axes = plt.subplots(1, 3, figsize=(12.5, 3.8))
+    width = 0.8 / max(len(stacks), 1)
+    x = np.arange(len(cameras))
+
+    def value(cam: str, stack: str, key: str) -> float | None:
+        v = by_camera[cam].get(stack, {}).get(key)
+        return None if v is None else float(v)
+
+    def label(ax: Any, xi: float, y: float, text: str) -> None:
+        ax.annotate(text, (xi, y), ha="center", va="bottom", fontsize=7, xytext=(0, 1),
+                    textcoords="offset points")  # fmt: skip
+
+    for j, stack in enumerate(stacks):
+        xs = x + (j - (len(stacks) - 1) / 2) * width
+        color = STACK_COLORS[stack]
+        measured = all(
+            by_camera[c].get(stack, {}).get("measured_in_this_run", True) for c in cameras
+        )
+        name = names[stack] + ("" if measured else " (not measured)")
+        for xi, cam in zip(xs, cameras, strict=True):
+            p50, p99 = value(cam, stack, "overhead_p50_ms"), value(cam, stack, "overhead_p99_ms")
+            if p99 is not None:
+                axes[0].bar(xi, p99, width, color=color, alpha=0.35)
+                label(axes[0], xi, p99, f"p99 {p99:.1f}")
+            if p50 is not None:
+                axes[0].bar(
+                    xi, p50, width * 0.6, color=color, label=name if cam == cameras[0] else None
+                )
+                axes[0].annotate(f"p50\n{p50:.1f}", (xi, p50), ha="center", va="bottom",
+                                 fontsize=7, xytext=(0, 1), textcoords="offset points")  # fmt: skip
+            frac = value(cam, stack, "ticks_executed_frac")
+            if frac is not None:
+                axes[1].bar(
+                    xi, 100 * frac, width, color=color, label=name if cam == cameras[0] else None
+                )
+                label(axes[1], xi, 100 * frac, f"{100 * frac:.1f} %")
+            jit = value(cam, stack, "jitter_p99_ms")
+            if jit is not None:
+                axes[2].bar(xi, jit, width, color=color, label=name if cam == cameras[0] else None)
+                label(axes[2], xi, jit, f"{jit:.1f}")
+    titles = (
+        "overhead per request (ms):\nobs->action minus the server's policy call",
+        "ticks executed (%)",
+        "control-loop jitter p99 (ms)",
+    )
+    for ax, title in zip(axes, titles, strict=True):
+        ax.set_title(title, fontsize=9)
+        ax.set_xticks(x, [f"camera {c}" for c in cameras])
+        ax.margins(y=0.15)
+        ax.grid(axis="y", alpha=0.3)
+    fracs = [
+        v for c in cameras for s in stacks if (v := value(c, s, "ticks_executed_frac")) is not None
+    ]
+    if fracs:
+        low = float(np.floor(max(0.0, 100 * min(fracs) - 3)))
+        axes[1].set_ylim(low, 100.6)
+        axes[1].set_title(f"ticks executed (%; the axis starts at {low:.0f} %)", fontsize=9)
+    axes[0].legend(fontsize=8, loc="upper left")
+    cfg = payload.get("config", {})
+    fig.suptitle(
+        f"vlash serve vs LeRobot's PolicyServer on loopback, {cfg.get('fps', FPS):g} Hz, "
+        f"chunk {cfg.get('chunk_size', CHUNK)}, {cfg.get('duration_s', 0):g} s per side",
+        fontsize=11,
+    )
+    fig.tight_layout()
+    from vlash.runtime.plot import save_figure
+
+    return save_figure(fig, path)
+
+
 def main(argv: list[str] | None = None) -> int:
     argv = list(sys.argv[1:] if argv is None else argv)
     if argv and argv[0] == "_serve":
         return serve_main(argv[1:])
     ap = argparse.ArgumentParser(prog="vlash bench serve")
     ap.add_argument("--quick", action="store_true")
-    ap.add_argument("--json", default=None)
+    ap.add_argument("--json", default=None, help="write results here (and a PNG beside it)")
+    ap.add_argument("--plot-only", metavar="JSON", default=None,
+                    help="redraw JSON's PNG (beside it) from it and run nothing")  # fmt: skip
     ap.add_argument("--model_ms", type=float, default=55.0, help="the small_vla stand-in's pad")
     ap.add_argument("--no_lerobot", action="store_true", help="report LeRobot's anchor results")
     a = ap.parse_args(argv)
+    if a.plot_only:
+        print(
+            plot(json.loads(Path(a.plot_only).read_text()), Path(a.plot_only).with_suffix(".png"))
+        )
+        return 0
     duration = 8.0 if a.quick else 20.0
     sizes = (224,) if a.quick else (224, 64)
     work = Path(tempfile.mkdtemp(prefix="vlash_bench_serve_"))
@@ -692,6 +789,7 @@ def main(argv: list[str] | None = None) -> int:
         from vlash.report import write_json
 
         write_json(a.json, out)
+        print(f"wrote {plot(out, Path(a.json).with_suffix('.png'))}")
     return 0
 
 

@@ -10,7 +10,7 @@ control ticks after its observation, as on a real robot. Prints success, stalls,
 latency, reaction latency to injected disturbances and the chunk-boundary jump, and writes
 `timeline.png`, `rollout.gif` (every mode side by side) and `demo.json`.
 
-The shipped checkpoints are produced by (see README):
+The shipped checkpoints are produced by (see docs/getting-started.md):
 
     python -m vlash.bench.delays_train --tasks goalie --disturbance 1 --out src/vlash/assets
 """

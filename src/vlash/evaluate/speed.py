@@ -8,6 +8,7 @@ it) and one training step (loss, backward, AdamW) at the configs' size and batch
 from __future__ import annotations
 
 import argparse
+import os
 import time
 from collections.abc import Callable
 from pathlib import Path
@@ -45,6 +46,7 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--batch", type=int, default=256, help="training batch")
     p.add_argument("--json", default=None)
     cfg = p.parse_args(argv)
+    load_before = os.getloadavg()
     torch.set_num_threads(1)
     policy, _ = pretrained.load(cfg.checkpoint)
     c = policy.cfg
@@ -81,6 +83,7 @@ def main(argv: list[str] | None = None) -> int:
         "inference_batch_1": infer,
         "training": train,
         "machine": machine(),
+        "load_average_1_5_15_min": {"before": load_before, "after": os.getloadavg()},
     }
     for k, v in infer.items():
         print(f"batch-1 {k:16s} {v:7.3f}")

@@ -5,6 +5,7 @@ from __future__ import annotations
 
 from collections.abc import Mapping
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -82,8 +83,15 @@ def plot_timelines(
     )
     if title:
         fig.suptitle(title)
+    return save_figure(fig, path, bbox_inches="tight")
+
+
+def save_figure(fig: Any, path: str | Path, **savefig_kwargs: Any) -> Path:
+    """Write `fig` as a PNG at 110 dpi (parent folders created) and close it."""
+    import matplotlib.pyplot as plt
+
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path, dpi=110, bbox_inches="tight")
+    fig.savefig(path, dpi=110, **savefig_kwargs)
     plt.close(fig)
     return path

@@ -52,7 +52,7 @@ def load(cfg: ServePolicyConfig) -> tuple[ChunkPolicy, dict[str, Any]]:
 class ServeConfig:
     policy: ServePolicyConfig = field(default_factory=ServePolicyConfig)
     host: str = "127.0.0.1"
-    """Any other address needs VLASH_SERVE_TOKEN set (and a firewall rule: see the README)."""
+    """Any other address needs VLASH_SERVE_TOKEN set (and a firewall rule: see docs/remote.md)."""
     port: int = 8765
     """0: a free port (printed at start-up)."""
     tls_cert: str | None = None

@@ -26,9 +26,20 @@ from functools import cache
 from pathlib import Path
 from typing import Any
 
-GROUPS = ("methods",)
+GROUPS = (
+    "methods",
+    "headline",
+    "serve",
+    "rtc",
+    "reaction",
+    "engine",
+    "delays",
+    "v2",
+    "manipulation",
+    "demo",
+)
 _MARK = re.compile(r"^<!-- (/?)table:([A-Za-z0-9_.-]+) -->$", re.M)
-_DECIMAL = re.compile(r"(?<![\w.])\d+\.\d+")
+_DECIMAL = re.compile(r"(?<![\w.])\d*\.\d+")
 
 
 @dataclass(frozen=True)
@@ -62,7 +73,9 @@ def render(name: str, results: Path) -> str:
     try:
         table = registry()[name]
     except KeyError:
-        raise ValueError(f"no table renderer named {name!r} (known: {sorted(registry())})") from None
+        raise ValueError(
+            f"no table renderer named {name!r} (known: {sorted(registry())})"
+        ) from None
     body = table.render(*(load(results, s) for s in table.sources)).rstrip("\n")
     files = ", ".join(f"`docs/results/{s}`" for s in table.sources)
     return f"{body}\n\n<sub>Generated from {files} by `python -m vlash.bench.doc_tables`.</sub>\n"
@@ -149,7 +162,9 @@ def check(root: Path) -> list[str]:
             continue
         used |= {b.name for b in found}
         if fresh != text:
-            stale = [b.name for b in found if text[b.body_start : b.body_end] != render(b.name, results)]
+            stale = [
+                b.name for b in found if text[b.body_start : b.body_end] != render(b.name, results)
+            ]
             problems.append(f"{rel}: tables differ from their JSON: {', '.join(stale)}")
         for lineno in hand_typed_tables(text):
             problems.append(f"{rel}:{lineno}: a table of decimal numbers outside a table marker")

@@ -14,7 +14,7 @@ recipe). From random weights, behaviour cloning on these demos does not learn to
 cube: measured, a from-scratch SmolVLA after 3,000 steps predicted the demos' chunks with
 0.088 rad error (0.105 with the images shuffled between samples, 0.137 holding the state)
 and scored 0/32 on pick_place; pre-trained this way and fine-tuned 5,000 steps it still
-scored 3/32 (README, docs/results/bench_manipulation_smolvla.json). The simulator's labels are used here only; the policy sees
+scored 3/32 (docs/benchmarks/manipulation.md, docs/results/bench_manipulation_smolvla.json). The simulator's labels are used here only; the policy sees
 the camera, the joint state and the instruction. With network access,
 `--policy.pretrained_path=lerobot/smolvla_base` in the same configs is the intended route to
 the real one (not run here: it cannot be downloaded, and its camera keys may need renaming).

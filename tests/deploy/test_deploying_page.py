@@ -1,4 +1,4 @@
-"""The README's no-hardware `vlash run` commands, run as written."""
+"""The no-hardware `vlash train` + `vlash run` commands of docs/deploying.md, run as written."""
 
 from __future__ import annotations
 
@@ -12,17 +12,16 @@ from vlash.sim.lerobot_robot import VlashSimRobot
 ROOT = Path(__file__).resolve().parents[2]
 
 
-def readme_sim_commands() -> list[str]:
-    text = (ROOT / "README.md").read_text()
-    section = text.split("## Deploy on a robot", 1)[1].split("\n## ", 1)[0]
+def page_sim_commands() -> list[str]:
+    section = (ROOT / "docs" / "deploying.md").read_text()
     blocks = re.findall(r"```bash\n(.*?)```", section, flags=re.S)
     # the block that trains with vlash (the LeRobot-CLI chain is tests/deploy/test_lerobot_plugin.py)
     (block,) = [b for b in blocks if "--robot.type=vlash_sim" in b and "vlash train" in b]
     return [line for line in block.splitlines() if line.startswith("vlash ")]
 
 
-def test_readme_no_hardware_commands_run_as_written(tmp_path, monkeypatch, capsys):
-    commands = readme_sim_commands()
+def test_deploying_page_no_hardware_commands_run_as_written(tmp_path, monkeypatch, capsys):
+    commands = page_sim_commands()
     assert [c.split()[1] for c in commands] == ["train", "run"]
     (tmp_path / "configs").symlink_to(ROOT / "configs")
     monkeypatch.chdir(tmp_path)
