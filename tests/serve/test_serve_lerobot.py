@@ -27,7 +27,7 @@ def test_a_lerobot_dir_is_served_with_vlash_runs_default_action_space(tmp_path):
     assert meta["action_space"] == wire.action_space_to_json(expected)
     assert IMAGE_KEY in meta["config"]["input_features"]
     srv = PolicyServer(policy, meta).start()
-    worker = RemoteWorker("127.0.0.1", srv.port)
+    worker = RemoteWorker(f"127.0.0.1:{srv.port}")
     try:
         assert worker.spec.action_space == expected and worker.spec.horizon == meta["horizon"]
         obs = {

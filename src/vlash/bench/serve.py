@@ -23,7 +23,6 @@ import argparse
 import json
 import os
 import signal
-import socket
 import subprocess
 import sys
 import tempfile
@@ -252,7 +251,7 @@ def run_vlash(
     from vlash.runtime.engine import Engine, EngineConfig
     from vlash.runtime.remote import RemoteWorker
 
-    worker = RemoteWorker("127.0.0.1", port, backoff_s=(0.05, 0.5), reconnect_timeout_s=30)
+    worker = RemoteWorker(f"127.0.0.1:{port}", backoff_s=(0.05, 0.5), reconnect_timeout_s=30)
     sim = sim_robot(image_size, anchor)
     task = TASK if anchor else "reach the red target"
     robot = LeRobotRobot(sim, task=task, action_space=worker.spec.action_space)
@@ -480,7 +479,7 @@ def load_test(port: int, clients: int, requests: int) -> dict[str, Any]:
 
     def client(i: int) -> None:
         try:
-            w = RemoteWorker("127.0.0.1", port, reconnect_timeout_s=1)
+            w = RemoteWorker(f"127.0.0.1:{port}", reconnect_timeout_s=1)
         except OSError:
             with lock:
                 errors[0] += requests
@@ -511,45 +510,38 @@ def load_test(port: int, clients: int, requests: int) -> dict[str, Any]:
 
 
 def malformed_messages(port: int, n: int) -> tuple[int, int]:
-    """n bad messages of several kinds; (sent, error replies received)."""
-    good = b"".join(bytes(p) for p in wire.encode({"type": "infer", "x": np.zeros(8, np.uint8)}))
-    hello = b"".join(
-        bytes(p) for p in wire.encode({"type": "hello", "protocol": wire.PROTOCOL_VERSION})
-    )
-    bad_hello = b"".join(bytes(p) for p in wire.encode({"type": "hello", "protocol": 99}))
-    kinds: list[tuple[bool, bytes]] = [  # (after a valid hello, bytes)
-        (False, b"GET / HTTP/1.1\r\n\r\n"),  # not our protocol
-        (False, good),  # unauthenticated: a request before the hello
-        (False, bad_hello),  # wrong protocol version
-        (True, wire.MAGIC + (2**31).to_bytes(4, "big")),  # oversized
-        (True, good.replace(b'"|u1"', b'"|O1"')),  # object dtype
-        (True, good.replace(b'"shape":[8]', b'"shape":[9]')),  # shape vs bytes
-        (True, good[:8] + b"\x00\x00\x00\x05{bad}" + good[17:]),  # not JSON
-        (True, good),  # a frame that is not a request
+    """n bad messages of several kinds on one vlash session; (sent, error replies received:
+    each must get one, and the session must go on)."""
+    import msgpack
+    from websockets.sync.client import connect
+
+    ext = {"request_id": 1, "tick": 0, "rtc": None}
+
+    def arr(dtype: str, shape: list[int], data: bytes) -> dict[bytes, Any]:
+        return {b"__ndarray__": True, b"data": data, b"dtype": dtype, b"shape": shape}
+
+    kinds: list[bytes | str] = [
+        b"\xc1 not msgpack",  # a reserved msgpack byte
+        "a text frame",
+        msgpack.packb({"observation.state": arr("|O", [1, 2], b"\0" * 16), "vlash": ext}),
+        msgpack.packb({"observation.state": arr("<f4", [1, 9], b"\0" * 8), "vlash": ext}),
+        msgpack.packb({"observation.state": arr(">f4", [1, 2], b"\0" * 8), "vlash": ext}),
+        msgpack.packb({"observation.state": arr("<f4", [0, 2**62, 2**62], b""), "vlash": ext}),
+        msgpack.packb({"observation.state": 1, "vlash": {"request_id": True}}),
+        msgpack.packb([1, 2, 3]),
     ]
     sent = replies = 0
-    conn: socket.socket | None = None
-    for i in range(n):
-        after_hello, data = kinds[i % len(kinds)]
-        try:
-            if conn is None or not after_hello:
-                if conn is not None:
-                    conn.close()
-                conn = socket.create_connection(("127.0.0.1", port), timeout=5)
-                if after_hello:
-                    conn.sendall(hello)
-                    wire.recv(conn, 1 << 20)
-            conn.sendall(data)
-            sent += 1
-            msg, _ = wire.recv(conn, 1 << 20)
-            replies += msg.get("type") == "error"
-        except (OSError, wire.ProtocolError):
-            pass
-        if not after_hello or b"\x80\x00\x00\x00" in data[4:8]:
-            conn.close()  # type: ignore[union-attr]
-            conn = None
-    if conn is not None:
-        conn.close()
+    with connect(f"ws://127.0.0.1:{port}", additional_headers={"X-Vlash-Protocol": "2"}) as ws:
+        ws.recv(timeout=10)  # the metadata
+        for i in range(n):
+            try:
+                ws.send(kinds[i % len(kinds)])
+                sent += 1
+                data = ws.recv(timeout=10)
+                reply = wire.unpackb(data) if isinstance(data, bytes) else None
+                replies += isinstance(reply, dict) and bool(reply.get("vlash", {}).get("error"))
+            except Exception:
+                break
     return sent, replies
 
 

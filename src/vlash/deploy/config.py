@@ -144,14 +144,26 @@ class RunConfig:
     corrector: CorrectorConfig = field(default_factory=CorrectorConfig)
     faults: FaultConfig = field(default_factory=FaultConfig)
     server: str | None = None
-    """HOST:PORT of a `vlash serve`: the policy runs there (--policy.path is then unused);
-    its token, if it needs one, is read from VLASH_SERVE_TOKEN."""
+    """HOST:PORT or ws[s]://HOST:PORT of a policy server: `vlash serve` (every mode), or any
+    server speaking openpi's websocket policy protocol (its chunk size from
+    --server_horizon; sync / naive / vlash, not rtc). The policy runs there (--policy.path
+    is then unused); its token, if it needs one, is read from VLASH_SERVE_TOKEN."""
     server_ca: str | None = None
     """A CA / certificate file: connect to --server over TLS, verifying it with this."""
     server_jpeg: int | None = None
-    """Send camera frames as JPEG of this quality (1-100; None: raw uint8, lossless)."""
-    server_reconnect_s: float = 10.0
-    """A lost server is reconnected for this long (the robot holding), then the run stops."""
+    """Send camera frames as JPEG of this quality (1-100; None: raw uint8, lossless; vlash
+    serve only)."""
+    server_reconnect_s: float = 60.0
+    """A lost server is reconnected for this long (the robot holding), then the run stops;
+    well above a restart of `vlash serve` with a large model (load + first call)."""
+    server_max_age_s: float | None = None
+    """A reply older than this (seconds from its observation) is discarded, never executed
+    (counted: stale_replies_discarded); default: one chunk's duration, H / quantize / fps."""
+    server_obs_map: dict[str, str] | None = None
+    """openpi servers: vlash observation key -> the server's key (default: task -> prompt,
+    observation.images.<cam> -> observation/<cam>, observation.state -> observation/state)."""
+    server_horizon: int | None = None
+    """openpi servers: the chunk size of their actions (a stock openpi server does not say)."""
     seed: int | None = None
     json: str | None = None
     """Write the run report (metrics, per-inference delay estimates and offsets) here."""
@@ -171,6 +183,8 @@ class RunConfig:
             raise ValueError(f"execution_horizon must be >= 1, got {self.execution_horizon}")
         if self.server_jpeg is not None and not 1 <= self.server_jpeg <= 100:
             raise ValueError(f"server_jpeg must be in [1, 100], got {self.server_jpeg}")
+        if self.server_max_age_s is not None and not self.server_max_age_s > 0:
+            raise ValueError(f"server_max_age_s must be > 0, got {self.server_max_age_s}")
 
     def control_fps(self) -> float:
         if self.fps is not None:

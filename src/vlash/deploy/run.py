@@ -67,23 +67,40 @@ class RunResult:
 
 
 def connect_server(cfg: RunConfig) -> Any:
-    """The RemoteWorker for ``--server=HOST:PORT`` (handshake done: the policy's metadata)."""
+    """The RemoteWorker for ``--server`` (handshake done: the policy's metadata)."""
     import ssl
 
-    from vlash.runtime.remote import RemoteWorker, parse_address
+    from vlash.runtime.remote import RemoteWorker
 
-    host, port = parse_address(str(cfg.server))
     ctx = None
     if cfg.server_ca is not None:
         ctx = ssl.create_default_context(cafile=cfg.server_ca)
     return RemoteWorker(
-        host,
-        port,
+        str(cfg.server),
         token=os.environ.get("VLASH_SERVE_TOKEN") or None,
         ssl_context=ctx,
         jpeg_quality=cfg.server_jpeg,
         reconnect_timeout_s=cfg.server_reconnect_s,
+        obs_map=cfg.server_obs_map,
+        horizon=cfg.server_horizon,
     )
+
+
+def openpi_source(address: str, robot: RobotFeatures) -> PolicySource:
+    """A stock openpi server says nothing of its features: the robot's are taken as the
+    policy's (the server refuses or fails on what it cannot read), its actions as absolute
+    joint targets (the robot's default action space)."""
+    from vlash.policies.features import PolicyFeatures
+
+    feats = PolicyFeatures(
+        "openpi",
+        state_dim=len(robot.state_names),
+        action_dim=len(robot.action_names),
+        cameras=dict.fromkeys(robot.cameras),
+        num_cameras=len(robot.cameras),
+        needs_task=False,
+    )
+    return PolicySource(address, "openpi", feats, None, None, False)
 
 
 def remote_source(address: str, metadata: dict[str, Any]) -> PolicySource:
@@ -200,12 +217,14 @@ def run(cfg: RunConfig, *, t0: float | None = None) -> RunResult:
     fps = cfg.control_fps()
     remote = connect_server(cfg) if cfg.server else None
     try:
-        if remote is not None:
+        lerobot_robot = make_robot_from_config(cfg.robot)
+        robot_ft = RobotFeatures.of(lerobot_robot, cfg.rename_map)
+        if remote is not None and remote.openpi:
+            source = openpi_source(str(cfg.server), robot_ft)
+        elif remote is not None:
             source = remote_source(str(cfg.server), remote.metadata)
         else:
             source = resolve_source(cfg.policy.path)
-        lerobot_robot = make_robot_from_config(cfg.robot)
-        robot_ft = RobotFeatures.of(lerobot_robot, cfg.rename_map)
         check(robot_ft, source.features, task=cfg.task, rename_map=cfg.rename_map)
     except BaseException:
         if remote is not None:
@@ -214,6 +233,8 @@ def run(cfg: RunConfig, *, t0: float | None = None) -> RunResult:
     space = source.action_space or LeRobotRobot.default_action_space(
         list(robot_ft.state_names), list(robot_ft.action_names)
     )
+    if remote is not None and remote.openpi:
+        remote.use_action_space(space)
     engine_cfg = EngineConfig(
         mode=cfg.mode,
         execution_horizon=cfg.execution_horizon,
@@ -260,6 +281,11 @@ def run(cfg: RunConfig, *, t0: float | None = None) -> RunResult:
     log.info("policy ready after %.2f s", time.perf_counter() - t0)
     if cfg.mode == "rtc" and not worker.spec.supports_rtc:
         worker.close()
+        if remote is not None and remote.openpi:
+            raise ValueError(
+                "--mode=rtc: a stock openpi server takes no RTC guidance (vlash's extension); "
+                "serve the policy with vlash serve, or run sync / naive / vlash"
+            )
         raise ValueError(f"--mode=rtc: a {source.policy_type} policy does not support RTC")
     engine: Engine | None = None
     status: Status = "completed"
@@ -275,6 +301,9 @@ def run(cfg: RunConfig, *, t0: float | None = None) -> RunResult:
                 execution_horizon=cfg.execution_horizon,
                 timeout_s=cfg.faults.inference_timeout_s,
             )
+            if remote is not None:  # from now on (the warm-up calls are not bounded)
+                chunk_s = remote.spec.horizon / cfg.quantize / fps
+                remote.max_age_s = cfg.server_max_age_s or chunk_s
             delay = max(1, math.ceil(latency * fps))
             log.info(
                 "first inference %.1f ms: delay estimate %d ticks at %g Hz; offsets %s",
@@ -323,6 +352,7 @@ def run(cfg: RunConfig, *, t0: float | None = None) -> RunResult:
     if remote is not None:
         counters["reconnects"] = remote.reconnects
         counters["late_replies_discarded"] = remote.late_discarded
+        counters["stale_replies_discarded"] = remote.stale_discarded
     result = RunResult(
         status,
         0 if status != "fault" else 1,

@@ -1,56 +1,113 @@
-"""The inference server behind `vlash serve`: one policy, many clients, each its own session.
+"""The inference server behind `vlash serve`: one policy, many clients, on openpi's websocket
+policy protocol (`vlash.runtime.wire`), so a stock `openpi-client` is served unchanged and
+vlash clients get every mode (RTC guidance, offsets, quantization) through extension keys.
 
-Threads: one accepts connections; one per connection reads and decodes its frames; one runs
-the policy, request after request, off every I/O thread (one model, requests serialised in
-arrival order) and writes each reply. What a reply carries besides the chunk is the
-server's own per-stage durations (decode, queue, the policy's stages or inference, encode),
-never a timestamp, so the client needs no clock shared with the server.
+Threads: an asyncio event loop (the `websockets` library) owns every connection; one thread
+runs the policy, request after request (one model; each session has at most one request in
+flight, so the FIFO queue serves the clients in turn). A reply carries the server's own
+per-stage durations (decode, queue, the policy's stages, encode), never a timestamp, so the
+client needs no clock shared with the server.
 
-Safety: 127.0.0.1 by default; binding any other address needs a token, which every
-connection must then present in its ``hello`` (compared in constant time); optional TLS; a
-size limit on every frame; no pickle. A malformed message gets an error reply (or, when the
-stream cannot be trusted any more — bad magic, oversized, unauthenticated — an error reply
-and a closed connection); the other sessions are never affected.
+Limits, all in `ServeLimits`, each one a defect a hostile or broken peer could otherwise
+cause: the HTTP upgrade must complete within `handshake_timeout_s`; a message, once begun,
+within `message_timeout_s` (the library's own limits apply per frame, not per message); a
+session silent for `idle_timeout_s` is closed, and when the server is full a session idle for
+`evict_idle_after_s` makes room for a new client; at most `max_unauthenticated` connections
+(`max_unauthenticated_per_address` from one address) may be still opening; at most
+`max_connections` in all, under the process's file-descriptor limit (asyncio's accept loop
+logs and retries when the descriptors run out: it never stops accepting); a message over
+`max_message_bytes` closes the connection before it is buffered whole; a batch over
+`max_batch`, an image over `max_image_pixels` (a JPEG's size read from its header, before
+decoding), a non-finite or wrongly shaped state get an error reply.
+
+Auth: only 127.0.0.1 is served without a token. With one, a client proves it either by
+openpi's header (``Authorization: Api-Key TOKEN``: what a stock openpi client sends; it can be
+replayed by whoever captures it without TLS) or by vlash's challenge (an HMAC-SHA256 of a
+fresh server nonce: a captured exchange does not replay). Five failures from one address
+within a minute lock it out for a minute. Errors: a vlash client gets an error reply and the
+session goes on (unless the stream cannot be trusted); an openpi client gets openpi's
+behaviour, the message as a text frame, then close code 1011.
 """
 
 from __future__ import annotations
 
+import asyncio
+import collections
 import contextlib
+import hashlib
 import hmac
-import ipaddress
+import http
 import logging
+import math
 import queue
-import select
-import socket
+import resource
+import secrets
 import ssl
 import threading
 import time
+import traceback
 from collections.abc import Mapping
 from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
+from websockets.asyncio.server import Server, ServerConnection, serve
+from websockets.exceptions import ConnectionClosed
+from websockets.http11 import Request, Response
 
 from vlash.runtime import wire
-from vlash.runtime.interfaces import ChunkPolicy, InferenceRequest
+from vlash.runtime.interfaces import ChunkPolicy, InferenceRequest, InferenceResult
 from vlash.runtime.workers import _run_policy
 
 log = logging.getLogger(__name__)
 
-HELLO_TIMEOUT_S = 10.0
-IO_TIMEOUT_S = 5.0
-"""A frame must arrive whole, and a reply be taken, within this long (else: closed)."""
-IDLE_TIMEOUT_S = 600.0
-"""A session with no message for this long is freed (a client that vanished silently)."""
+TOKENLESS_HOST = "127.0.0.1"
+MIN_TOKEN_BYTES = 16
+AUTH_CONTEXT = b"vlash-auth-v2"
 
 
-def is_loopback(host: str) -> bool:
-    if host == "localhost":
-        return True
-    try:
-        return ipaddress.ip_address(host).is_loopback
-    except ValueError:
-        return False
+def needs_token(host: str) -> bool:
+    """Every bind but 127.0.0.1 needs a token: other loopback addresses (127.0.0.2, ::1,
+    "localhost", which may resolve to either) are reachable in ways 127.0.0.1 is not (other
+    network namespaces, containers sharing the host's)."""
+    return host != TOKENLESS_HOST
+
+
+def check_token(token: str | None) -> None:
+    if token is not None and len(token.encode()) < MIN_TOKEN_BYTES:
+        raise ValueError(
+            f"the token is {len(token.encode())} bytes; at least {MIN_TOKEN_BYTES} are required "
+            '(e.g. python -c "import secrets; print(secrets.token_urlsafe(32))")'
+        )
+
+
+def challenge_answer(token: str, nonce: bytes) -> bytes:
+    return hmac.new(token.encode(), AUTH_CONTEXT + nonce, hashlib.sha256).digest()
+
+
+@dataclass(frozen=True)
+class ServeLimits:
+    max_clients: int = 64
+    """Open sessions; a full server evicts the idlest session idle for `evict_idle_after_s`."""
+    max_connections: int = 256
+    """Every TCP connection, opening or open (capped below the file-descriptor limit)."""
+    max_unauthenticated: int = 64
+    max_unauthenticated_per_address: int = 32
+    handshake_timeout_s: float = 5.0
+    auth_timeout_s: float = 5.0
+    message_timeout_s: float = 10.0
+    idle_timeout_s: float = 300.0
+    evict_idle_after_s: float = 30.0
+    max_message_bytes: int = wire.DEFAULT_MAX_MESSAGE_BYTES
+    max_batch: int = 8
+    max_image_pixels: int = 1920 * 1200
+    auth_failures_before_lockout: int = 5
+    lockout_s: float = 60.0
+
+    def __post_init__(self) -> None:
+        for name in ("max_clients", "max_connections", "max_batch", "max_image_pixels"):
+            if getattr(self, name) < 1:
+                raise ValueError(f"{name} must be >= 1")
 
 
 @dataclass
@@ -63,15 +120,21 @@ class ServerStats:
     refused_connections: int = 0
     dropped_requests: int = 0
     """Requests of sessions that closed before their turn (never run)."""
+    evicted_sessions: int = 0
+    auth_failures: int = 0
+    timeouts: int = 0
+    """Connections closed for a handshake, answer or message slower than its deadline."""
 
 
 @dataclass
 class _Session:
     id: int
-    sock: socket.socket
+    ws: ServerConnection
     peer: str
-    alive: bool = True
-    send_lock: threading.Lock = field(default_factory=threading.Lock)
+    openpi: bool
+    """A stock openpi client (no vlash header): unbatched observations, openpi's errors."""
+    last_active: float = field(default_factory=time.monotonic)
+    busy: bool = False
 
 
 @dataclass
@@ -80,287 +143,528 @@ class _Job:
     request: InferenceRequest
     decode_s: float
     queued_at: float
+    done: asyncio.Future[InferenceResult]
+    loop: asyncio.AbstractEventLoop
+
+
+class _Connection(ServerConnection):
+    """Records when the bytes of a message in progress began (websockets applies its limits
+    per frame; the deadline here is per whole message), and counts opening connections."""
+
+    owner: PolicyServer
+
+    def connection_made(self, transport: asyncio.BaseTransport) -> None:
+        self.partial_since: float | None = None
+        self.receiving_since: float | None = None
+        self.vlash_auth: str | None = None
+        self.opened = False
+        peer = transport.get_extra_info("peername")
+        self.peer_host = str(peer[0]) if peer else "?"
+        super().connection_made(transport)
+        if not self.owner._admit(self):
+            assert isinstance(transport, asyncio.Transport)
+            transport.abort()
+
+    def data_received(self, data: bytes) -> None:
+        if self.partial_since is None:
+            self.partial_since = time.monotonic()
+        super().data_received(data)
+
+    def connection_lost(self, exc: Exception | None) -> None:
+        self.owner._conns.discard(self)
+        super().connection_lost(exc)
 
 
 class PolicyServer:
     """Serves `policy` on host:port. `metadata` goes to every client in the handshake
-    (see `vlash.serve.metadata`). `start()` binds and returns; `stop()` ends every thread."""
+    (see `vlash.policies.serving.metadata`). `start()` binds and returns; `stop()` ends every
+    thread. `obs_map` renames an openpi client's observation keys (openpi name -> vlash name);
+    by default ``prompt`` -> ``task`` and ``observation/x`` -> ``observation.x``, with
+    ``observation/<camera>`` -> ``observation.images.<camera>`` for the policy's cameras."""
 
     def __init__(
         self,
         policy: ChunkPolicy,
         metadata: Mapping[str, Any],
         *,
-        host: str = "127.0.0.1",
+        host: str = TOKENLESS_HOST,
         port: int = 0,
         token: str | None = None,
         ssl_context: ssl.SSLContext | None = None,
-        max_message_bytes: int = wire.DEFAULT_MAX_MESSAGE_BYTES,
-        max_clients: int = 64,
-        max_queue: int = 256,
+        limits: ServeLimits = ServeLimits(),
+        obs_map: Mapping[str, str] | None = None,
     ):
-        if not is_loopback(host) and not token:
+        if needs_token(host) and not token:
             raise ValueError(
-                f"binding {host} (not loopback) needs a token: set VLASH_SERVE_TOKEN (and the "
-                "same on every client); without one only 127.0.0.1 is served"
+                f"binding {host} needs a token: set VLASH_SERVE_TOKEN (and the same on every "
+                f"client); without one only {TOKENLESS_HOST} is served"
             )
+        check_token(token)
         self.policy = policy
         self.metadata = dict(metadata)
         self.host, self.port = host, port
         self.token = token
         self.ssl_context = ssl_context
-        self.max_message_bytes = int(max_message_bytes)
-        self.max_clients = int(max_clients)
+        soft, _ = resource.getrlimit(resource.RLIMIT_NOFILE)
+        cap = max(8, soft - 64) if soft != resource.RLIM_INFINITY else limits.max_connections
+        self.limits = limits
+        self.max_connections = min(limits.max_connections, cap)
+        self.wire_limits = wire.Limits(limits.max_message_bytes, limits.max_image_pixels)
+        self.obs_map = dict(obs_map or {})
         self.stats = ServerStats()
-        self._jobs: queue.Queue[_Job | None] = queue.Queue(maxsize=max_queue)
+        self._conns: set[_Connection] = set()
         self._sessions: dict[int, _Session] = {}
-        self._lock = threading.Lock()
         self._next_session = 1
-        self._listener: socket.socket | None = None
+        self._failures: dict[str, collections.deque[float]] = {}
+        self._refusal_logged = -1e9
+        self._jobs: queue.Queue[_Job | None] = queue.Queue()
+        self._loop: asyncio.AbstractEventLoop | None = None
+        self._server: Server | None = None
         self._threads: list[threading.Thread] = []
-        self._stopping = threading.Event()
 
-    # ---- lifecycle --------------------------------------------------------------------
+    # ---- lifecycle ------------------------------------------------------------------------
     def start(self) -> PolicyServer:
-        family = socket.AF_INET6 if ":" in self.host else socket.AF_INET
-        sock = socket.socket(family, socket.SOCK_STREAM)
-        sock.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
-        sock.bind((self.host, self.port))
-        sock.listen(16)
-        sock.settimeout(0.2)
-        self._listener = sock
-        self.port = sock.getsockname()[1]
-        for target, name in ((self._accept_loop, "accept"), (self._infer_loop, "inference")):
-            t = threading.Thread(target=target, name=f"vlash-serve-{name}", daemon=True)
-            t.start()
-            self._threads.append(t)
+        ready = threading.Event()
+        failure: list[BaseException] = []
+
+        def run() -> None:
+            loop = asyncio.new_event_loop()
+            asyncio.set_event_loop(loop)
+            self._loop = loop
+            try:
+                loop.run_until_complete(self._open())
+            except BaseException as e:
+                failure.append(e)
+                ready.set()
+                loop.close()
+                return
+            ready.set()
+            try:
+                loop.run_forever()
+            finally:
+                loop.run_until_complete(loop.shutdown_asyncgens())
+                loop.close()
+
+        io = threading.Thread(target=run, name="vlash-serve-io", daemon=True)
+        io.start()
+        ready.wait()
+        if failure:
+            raise failure[0]
+        infer = threading.Thread(target=self._infer_loop, name="vlash-serve-inference", daemon=True)
+        infer.start()
+        self._threads = [io, infer]
         return self
+
+    async def _open(self) -> None:
+        conn = type("_Conn", (_Connection,), {"owner": self})
+        self._server = await serve(
+            self._handler,
+            self.host,
+            self.port,
+            ssl=self.ssl_context,
+            compression=None,
+            max_size=self.limits.max_message_bytes,
+            max_queue=4,
+            open_timeout=self.limits.handshake_timeout_s,
+            ping_interval=20,
+            ping_timeout=20,
+            close_timeout=2,
+            process_request=self._process_request,
+            create_connection=conn,
+            server_header="vlash",
+        )
+        self.port = self._server.sockets[0].getsockname()[1]
+        self._watch = asyncio.get_running_loop().create_task(self._watchdog())
 
     @property
     def sessions(self) -> int:
-        with self._lock:
-            return len(self._sessions)
+        return len(self._sessions)
 
     def stop(self) -> None:
-        self._stopping.set()
-        with self._lock:
-            sessions = list(self._sessions.values())
-        for s in sessions:
-            self._close(s)
+        loop, server = self._loop, self._server
+        if loop is not None and server is not None and loop.is_running():
+
+            async def shutdown() -> None:
+                self._watch.cancel()
+                server.close()
+                with contextlib.suppress(Exception):
+                    await asyncio.wait_for(server.wait_closed(), 3)
+
+            with contextlib.suppress(Exception):
+                asyncio.run_coroutine_threadsafe(shutdown(), loop).result(5)
+            loop.call_soon_threadsafe(loop.stop)
         self._jobs.put(None)
-        if self._listener is not None:
-            self._listener.close()
         for t in self._threads:
-            t.join(2.0)
+            t.join(3.0)
 
     def serve_forever(self) -> None:
         try:
-            while not self._stopping.is_set():
+            while self._threads and self._threads[0].is_alive():
                 time.sleep(0.2)
         finally:
             self.stop()
 
-    # ---- connections ------------------------------------------------------------------
-    def _accept_loop(self) -> None:
-        assert self._listener is not None
-        while not self._stopping.is_set():
-            try:
-                conn, addr = self._listener.accept()
-            except TimeoutError:
-                continue
-            except OSError:
-                return
-            threading.Thread(
-                target=self._serve_connection,
-                args=(conn, f"{addr[0]}:{addr[1]}"),
-                name="vlash-serve-conn",
-                daemon=True,
-            ).start()
-
-    def _reply_error(self, sock: socket.socket, message: str, request_id: Any = None) -> None:
-        self.stats.error_replies += 1
-        with contextlib.suppress(OSError):
-            wire.send(
-                sock, wire.encode({"type": "error", "message": message, "request_id": request_id})
-            )
-
-    def _serve_connection(self, conn: socket.socket, peer: str) -> None:
-        conn.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
-        conn.setsockopt(socket.SOL_SOCKET, socket.SO_KEEPALIVE, 1)
-        conn.settimeout(HELLO_TIMEOUT_S)
-        session: _Session | None = None
-        try:
-            if self.ssl_context is not None:
-                conn = self.ssl_context.wrap_socket(conn, server_side=True)
-            session = self._handshake(conn, peer)
-            if session is None:
-                return
-            conn.settimeout(IO_TIMEOUT_S)
-            self._read_loop(session)
-        except (OSError, ssl.SSLError, ConnectionError):
-            pass
-        finally:
-            if session is not None:
-                self._close(session)
-            else:
-                conn.close()
-
-    def _handshake(self, conn: socket.socket, peer: str) -> _Session | None:
-        try:
-            msg, _ = wire.recv(conn, min(self.max_message_bytes, 64 * 1024))
-        except wire.ProtocolError as e:
+    # ---- admission ------------------------------------------------------------------------
+    def _admit(self, conn: _Connection) -> bool:
+        """At TCP accept: room for one more connection, and for one more opening from its
+        address (so slow openers cannot hold every descriptor)."""
+        opening = [c for c in self._conns if not c.opened]
+        same = sum(c.peer_host == conn.peer_host for c in opening)
+        if (
+            len(self._conns) >= self.max_connections
+            or len(opening) >= self.limits.max_unauthenticated
+            or same >= self.limits.max_unauthenticated_per_address
+        ):
             self.stats.refused_connections += 1
-            self._reply_error(conn, f"handshake: {e}")
-            return None
-        if msg.get("type") != "hello":
-            self.stats.refused_connections += 1
-            self._reply_error(conn, "handshake: the first message must be 'hello'")
-            return None
-        if self.token is not None:
-            given = msg.get("token")
-            if not isinstance(given, str) or not hmac.compare_digest(
-                given.encode(), self.token.encode()
-            ):
-                self.stats.refused_connections += 1
-                self._reply_error(
-                    conn, "unauthenticated: missing or wrong token (VLASH_SERVE_TOKEN)"
+            now = time.monotonic()
+            if now - self._refusal_logged > 5.0:
+                self._refusal_logged = now
+                log.warning(
+                    "refusing connections: %d open (%d opening, %d from %s); limits %d in all "
+                    "(file-descriptor limit less 64), %d opening, %d opening per address",
+                    len(self._conns),
+                    len(opening),
+                    same,
+                    conn.peer_host,
+                    self.max_connections,
+                    self.limits.max_unauthenticated,
+                    self.limits.max_unauthenticated_per_address,
                 )
-                log.warning("refused %s: missing or wrong token", peer)
-                return None
-        if msg.get("protocol") != wire.PROTOCOL_VERSION:
+            return False
+        self._conns.add(conn)
+        return True
+
+    def _locked_out(self, peer: str) -> bool:
+        times = self._failures.get(peer)
+        if not times:
+            return False
+        now = time.monotonic()
+        while times and now - times[0] > self.limits.lockout_s:
+            times.popleft()
+        return len(times) >= self.limits.auth_failures_before_lockout
+
+    def _auth_failed(self, peer: str) -> None:
+        self.stats.auth_failures += 1
+        self._failures.setdefault(peer, collections.deque()).append(time.monotonic())
+        log.warning("authentication failed from %s", peer)
+
+    def _process_request(self, connection: ServerConnection, request: Request) -> Response | None:
+        conn: _Connection = connection  # type: ignore[assignment]
+        if request.path == "/healthz":
+            return connection.respond(http.HTTPStatus.OK, "OK\n")
+        peer = conn.peer_host
+        if self._locked_out(peer):
             self.stats.refused_connections += 1
-            self._reply_error(
-                conn,
-                f"protocol version {msg.get('protocol')!r}: this server speaks "
-                f"{wire.PROTOCOL_VERSION} (update vlash on one side)",
+            return connection.respond(
+                http.HTTPStatus.TOO_MANY_REQUESTS,
+                "too many failed authentications from this address; try again later\n",
             )
+        if self.token is None:
+            conn.vlash_auth = "none"
             return None
-        session: _Session | None = None
-        with self._lock:
-            if len(self._sessions) < self.max_clients:
-                session = _Session(self._next_session, conn, peer)
-                self._next_session += 1
-                self._sessions[session.id] = session
-        if session is None:
-            self.stats.refused_connections += 1
-            self._reply_error(conn, f"server full ({self.max_clients} clients)")
+        header = request.headers.get("Authorization")
+        if header is not None:
+            scheme, _, given = header.partition(" ")
+            if scheme == "Api-Key" and hmac.compare_digest(given.encode(), self.token.encode()):
+                conn.vlash_auth = "header"
+                return None
+        elif request.headers.get("X-Vlash-Auth") == "challenge":
+            conn.vlash_auth = "challenge"
             return None
+        self._auth_failed(peer)
+        self.stats.refused_connections += 1
+        return connection.respond(
+            http.HTTPStatus.UNAUTHORIZED,
+            "unauthenticated: missing or wrong token (openpi: api_key=TOKEN; vlash: "
+            "VLASH_SERVE_TOKEN)\n",
+        )
+
+    # ---- sessions -------------------------------------------------------------------------
+    async def _authenticate(self, conn: _Connection) -> bool:
+        if conn.vlash_auth != "challenge":
+            return True
+        assert self.token is not None
+        nonce = secrets.token_bytes(16)
+        await conn.send(
+            wire.packb({"vlash_challenge": nonce, "vlash_protocol": wire.PROTOCOL_VERSION})
+        )
+        try:
+            data = await asyncio.wait_for(conn.recv(), self.limits.auth_timeout_s)
+            answer = wire.unpackb(data, wire.Limits(4096)) if isinstance(data, bytes) else None
+        except (TimeoutError, wire.ProtocolError):
+            answer = None
+        mac = answer.get("vlash_auth") if isinstance(answer, dict) else None
+        if isinstance(mac, bytes) and hmac.compare_digest(mac, challenge_answer(self.token, nonce)):
+            return True
+        self._auth_failed(conn.peer_host)
+        self.stats.refused_connections += 1
+        await conn.close(1008, "unauthenticated: wrong token (VLASH_SERVE_TOKEN)")
+        return False
+
+    def _open_session(self, conn: _Connection, openpi: bool) -> _Session | None:
+        if len(self._sessions) >= self.limits.max_clients:
+            now = time.monotonic()
+            idle = [
+                s
+                for s in self._sessions.values()
+                if not s.busy and now - s.last_active >= self.limits.evict_idle_after_s
+            ]
+            if not idle:
+                return None
+            victim = min(idle, key=lambda s: s.last_active)
+            self._sessions.pop(victim.id, None)
+            self.stats.evicted_sessions += 1
+            log.info("session %d idle: evicted for a new client", victim.id)
+            asyncio.get_running_loop().create_task(
+                victim.ws.close(1001, "idle session evicted: the server is full")
+            )
+        session = _Session(self._next_session, conn, conn.peer_host, openpi)
+        self._next_session += 1
+        self._sessions[session.id] = session
         self.stats.sessions_opened += 1
-        welcome = {
-            "type": "welcome",
-            "protocol": wire.PROTOCOL_VERSION,
-            "session": session.id,
-            "max_message_bytes": self.max_message_bytes,
-            "policy": self.metadata,
-        }
-        with session.send_lock:
-            wire.send(conn, wire.encode(welcome))
-        log.info("session %d opened for %s", session.id, peer)
         return session
 
-    def _read_loop(self, session: _Session) -> None:
-        sock = session.sock
-        last = time.monotonic()
-        while not self._stopping.is_set() and session.alive:
-            pending = isinstance(sock, ssl.SSLSocket) and sock.pending() > 0
-            if not pending and not select.select([sock], [], [], 0.5)[0]:
-                if time.monotonic() - last > IDLE_TIMEOUT_S:
-                    log.info("session %d idle for %.0f s: freed", session.id, IDLE_TIMEOUT_S)
-                    return
-                continue
-            last = time.monotonic()
-            t_start = time.perf_counter()
-            try:
-                msg, _ = wire.recv(sock, self.max_message_bytes)
-            except wire.MessageTooLarge as e:
-                self._send_error(session, str(e))
-                return  # the body was not read: the stream cannot continue
-            except wire.ProtocolError as e:
-                if "magic" in str(e):
-                    self._send_error(session, str(e))
-                    return
-                self._send_error(session, f"malformed message: {e}")
-                continue
-            t_decoded = time.perf_counter()
-            kind = msg.get("type")
-            if kind == "bye":
+    def _metadata_frame(self, session: _Session) -> dict[str, Any]:
+        return {
+            "vlash_protocol": wire.PROTOCOL_VERSION,
+            "session": session.id,
+            "max_message_bytes": self.limits.max_message_bytes,
+            "max_batch": self.limits.max_batch,
+            "max_image_pixels": self.limits.max_image_pixels,
+            "policy": self.metadata,
+        }
+
+    async def _handler(self, connection: ServerConnection) -> None:
+        conn: _Connection = connection  # type: ignore[assignment]
+        session: _Session | None = None
+        try:
+            if not await self._authenticate(conn):
                 return
-            if kind == "ping":
-                self._send(session, {"type": "pong"})
-                continue
-            if kind != "infer":
-                self._send_error(session, f"unknown message type {kind!r}")
-                continue
+            openpi = conn.request is None or "X-Vlash-Protocol" not in conn.request.headers
+            session = self._open_session(conn, openpi)
+            if session is None:
+                self.stats.refused_connections += 1
+                await conn.close(1013, f"server full ({self.limits.max_clients} clients)")
+                return
+            conn.opened = True
+            await conn.send(wire.packb(self._metadata_frame(session)))
+            log.info("session %d opened for %s", session.id, session.peer)
+            await self._serve(conn, session)
+        except ConnectionClosed:
+            pass
+        finally:
+            if session is not None and self._sessions.pop(session.id, None) is not None:
+                self.stats.sessions_closed += 1
+                log.info("session %d closed (%s)", session.id, session.peer)
+
+    async def _serve(self, conn: _Connection, session: _Session) -> None:
+        while True:
+            conn.receiving_since = time.monotonic()
             try:
-                req = wire.decode_request(msg)
+                data = await asyncio.wait_for(conn.recv(), self.limits.idle_timeout_s)
+            except TimeoutError:
+                log.info(
+                    "session %d idle for %.0f s: closed", session.id, self.limits.idle_timeout_s
+                )
+                await conn.close(1001, "idle")
+                return
+            conn.receiving_since = conn.partial_since = None
+            session.last_active = time.monotonic()
+            t_start = time.perf_counter()
+            rid = None
+            try:
+                if not isinstance(data, bytes):
+                    raise wire.ProtocolError(
+                        "text frames are not part of the protocol (msgpack binary only)"
+                    )
+                msg = wire.unpackb(data, self.wire_limits)
+                if not session.openpi and isinstance(msg, dict):
+                    ext = msg.get(wire.EXTENSION_KEY)
+                    rid = ext.get("request_id") if isinstance(ext, dict) else None
+                req = self._request(msg, session)
             except wire.ProtocolError as e:
-                self._send_error(session, f"malformed message: {e}", msg.get("request_id"))
+                if not await self._error(conn, session, f"malformed message: {e}", rid):
+                    return
                 continue
             self.stats.requests += 1
-            job = _Job(session, req, t_decoded - t_start, time.perf_counter())
+            loop = asyncio.get_running_loop()
+            job = _Job(
+                session,
+                req,
+                time.perf_counter() - t_start,
+                time.perf_counter(),
+                loop.create_future(),
+                loop,
+            )
+            session.busy = True
+            self._jobs.put(job)
             try:
-                self._jobs.put_nowait(job)
-            except queue.Full:
-                self._send_error(session, "server busy: request queue full", req.request_id)
+                res = await job.done
+            finally:
+                session.busy = False
+            session.last_active = time.monotonic()
+            if res.error is not None:
+                if not await self._error(conn, session, res.error, req.request_id, policy=True):
+                    return
+                continue
+            await self._reply(conn, session, job, res)
 
-    def _close(self, session: _Session) -> None:
-        with self._lock:
-            if self._sessions.pop(session.id, None) is None:
-                return
-        session.alive = False
-        self.stats.sessions_closed += 1
-        with contextlib.suppress(OSError):
-            session.sock.shutdown(socket.SHUT_RDWR)
-        session.sock.close()
-        log.info("session %d closed (%s)", session.id, session.peer)
-
-    def _send(self, session: _Session, message: Mapping[str, Any]) -> bool:
-        return self._send_pieces(session, wire.encode(message))
-
-    def _send_pieces(self, session: _Session, pieces: list[bytes | memoryview]) -> bool:
-        try:
-            with session.send_lock:
-                wire.send(session.sock, pieces)
-            return True
-        except OSError:
-            self._close(session)
-            return False
-
-    def _send_error(self, session: _Session, message: str, request_id: Any = None) -> None:
-        self.stats.error_replies += 1
-        rid = (
-            request_id if isinstance(request_id, int) and not isinstance(request_id, bool) else None
-        )
-        self._send(session, {"type": "error", "message": message, "request_id": rid})
-
-    # ---- inference --------------------------------------------------------------------
-    def _infer_loop(self) -> None:
-        while (job := self._jobs.get()) is not None:
-            if not job.session.alive:
-                self.stats.dropped_requests += 1
-                continue  # its client is gone: its session was freed, nothing to run
-            t_run = time.perf_counter()
-            res = _run_policy(self.policy, job.request)
-            t_enc = time.perf_counter()
-            stages: dict[str, float] = {"decode": job.decode_s, "queue": t_run - job.queued_at}
-            if res.stages:
-                stages.update(res.stages)
-            else:
-                stages["inference"] = res.compute_s
-            chunk = None if res.chunk is None else np.asarray(res.chunk)
-            reply = {
-                "type": "result",
+    async def _reply(
+        self, conn: _Connection, session: _Session, job: _Job, res: InferenceResult
+    ) -> None:
+        t_enc = time.perf_counter()
+        stages: dict[str, float] = {"decode": job.decode_s, "queue": res.started_s - job.queued_at}
+        stages.update(res.stages or {"inference": res.compute_s})
+        chunk = np.asarray(res.chunk)
+        timing = {"infer_ms": 1e3 * res.compute_s}
+        if session.openpi:
+            reply: dict[str, Any] = {"actions": chunk[0], "server_timing": timing}
+        else:
+            ext = {
                 "request_id": job.request.request_id,
-                "chunk": chunk,
-                "error": res.error,
                 "compute_s": res.compute_s,
                 "stages": stages,
             }
-            try:
-                wire.encode(reply)
-            except wire.ProtocolError as e:  # e.g. a policy returning an object array
-                reply = {**reply, "chunk": None, "error": f"the chunk cannot be sent: {e}"}
-            stages["encode"] = time.perf_counter() - t_enc
-            # the header again, now with the encode time (arrays are not copied: cheap)
-            if self._send_pieces(job.session, wire.encode(reply)):
-                self.stats.replies += 1
+            reply = {"actions": chunk, "server_timing": timing, wire.EXTENSION_KEY: ext}
+        try:
+            wire.packb(reply)
+        except wire.ProtocolError as e:  # e.g. a policy returning an object array
+            await self._error(
+                conn, session, f"the chunk cannot be sent: {e}", job.request.request_id
+            )
+            return
+        stages["encode"] = time.perf_counter() - t_enc
+        await conn.send(wire.packb(reply))
+        self.stats.replies += 1
+
+    async def _error(
+        self,
+        conn: _Connection,
+        session: _Session,
+        message: str,
+        request_id: Any,
+        *,
+        policy: bool = False,
+    ) -> bool:
+        """Send an error; False when the session ends with it (openpi's behaviour)."""
+        self.stats.error_replies += 1
+        if session.openpi:
+            await conn.send(message)
+            await conn.close(1011, "Internal server error. Traceback included in previous frame.")
+            return False
+        rid = (
+            request_id if isinstance(request_id, int) and not isinstance(request_id, bool) else None
+        )
+        await conn.send(wire.packb({wire.EXTENSION_KEY: {"request_id": rid, "error": message}}))
+        return True
+
+    async def _watchdog(self) -> None:
+        """Closes connections whose current message has taken longer than its deadline."""
+        while True:
+            await asyncio.sleep(0.5)
+            now = time.monotonic()
+            for c in list(self._conns):
+                started = c.partial_since
+                if started is None or c.receiving_since is None:
+                    continue
+                if now - max(started, c.receiving_since) > self.limits.message_timeout_s:
+                    self.stats.timeouts += 1
+                    c.partial_since = None
+                    log.info(
+                        "%s: a message slower than %g s: closed",
+                        c.peer_host,
+                        self.limits.message_timeout_s,
+                    )
+                    c.transport.abort()
+
+    # ---- requests -------------------------------------------------------------------------
+    def _map_openpi(self, msg: Mapping[str, Any]) -> dict[str, Any]:
+        cams = set((self.metadata.get("config") or {}).get("input_features") or {})
+        out: dict[str, Any] = {}
+        for k, v in msg.items():
+            name = self.obs_map.get(k)
+            if name is None:
+                if k == "prompt":
+                    name = "task"
+                elif k.startswith("observation/"):
+                    rest = k.removeprefix("observation/").replace("/", ".")
+                    name = (
+                        f"observation.images.{rest}"
+                        if f"observation.images.{rest}" in cams
+                        else f"observation.{rest}"
+                    )
+                else:
+                    name = k
+            if isinstance(v, np.ndarray):
+                out[name] = v[None]
+            elif isinstance(v, str):
+                out[name] = [v]
+            else:
+                out[name] = v
+        return out
+
+    def _request(self, msg: Any, session: _Session) -> InferenceRequest:
+        if not isinstance(msg, dict):
+            raise wire.ProtocolError("a request must be a map")
+        if session.openpi:
+            if wire.EXTENSION_KEY in msg:
+                raise wire.ProtocolError("a vlash request from a client without the vlash header")
+            state = msg.get("observation/state", msg.get("observation.state"))
+            if isinstance(state, np.ndarray) and state.ndim != 1:
+                raise wire.ProtocolError(
+                    f"an openpi observation is unbatched: the state must be 1-D, got {list(state.shape)}"
+                )
+            req = InferenceRequest(0, 0, self._map_openpi(msg))
+        else:
+            req = wire.decode_request(msg)
+        self._validate(req.observation)
+        return req
+
+    def _validate(self, obs: Mapping[str, Any]) -> None:
+        space = self.metadata.get("action_space") or {}
+        state = obs.get("observation.state")
+        if not isinstance(state, np.ndarray):
+            raise wire.ProtocolError("observation.state is missing or not an array")
+        dim = space.get("state_dim")
+        if state.ndim != 2 or (isinstance(dim, int) and state.shape[1] != dim):
+            raise wire.ProtocolError(
+                f"observation.state must be [B, {dim if dim is not None else 'S'}], got {list(state.shape)}"
+            )
+        batch = state.shape[0]
+        if not 1 <= batch <= self.limits.max_batch:
+            raise wire.ProtocolError(
+                f"a batch of {batch}: this server takes 1 to {self.limits.max_batch}"
+            )
+        for k, v in obs.items():
+            if isinstance(v, np.ndarray):
+                if v.ndim == 0 or v.shape[0] != batch:
+                    raise wire.ProtocolError(f"{k} has batch {v.shape[:1]}, the state {batch}")
+                if v.dtype.kind == "f" and not np.isfinite(v).all():
+                    raise wire.ProtocolError(f"{k} holds NaN or inf")
+                if v.ndim == 4 and math.prod(v.shape[1:3]) > self.limits.max_image_pixels:
+                    raise wire.ProtocolError(
+                        f"{k}: {v.shape[1]}x{v.shape[2]} pixels exceeds the limit of {self.limits.max_image_pixels}"
+                    )
+            elif isinstance(v, list) and len(v) not in (1, batch):
+                raise wire.ProtocolError(f"{k} has {len(v)} entries for a batch of {batch}")
+
+    # ---- inference ------------------------------------------------------------------------
+    def _infer_loop(self) -> None:
+        while (job := self._jobs.get()) is not None:
+            if self._sessions.get(job.session.id) is not job.session:
+                self.stats.dropped_requests += 1
+                res = InferenceResult(job.request.request_id, None, "session closed", 0.0, 0.0)
+            else:
+                try:
+                    res = _run_policy(self.policy, job.request)
+                except BaseException:
+                    res = InferenceResult(
+                        job.request.request_id, None, traceback.format_exc(), 0.0, 0.0
+                    )
+            with contextlib.suppress(RuntimeError):  # the loop is closed: the server stopped
+                job.loop.call_soon_threadsafe(_resolve, job.done, res)
+
+
+def _resolve(fut: asyncio.Future[InferenceResult], res: InferenceResult) -> None:
+    if not fut.done():
+        fut.set_result(res)

@@ -1,47 +1,52 @@
-"""The wire format of `vlash serve` / `vlash run --server`: length-prefixed frames of a JSON
-header and typed raw array buffers. Standard library + numpy only (no torch, no LeRobot, no
-pickle), so the robot side stays light and nothing received is ever executed.
+"""The wire format of `vlash serve` / `vlash run --server`: openpi's websocket policy protocol.
 
-A frame on the socket::
+Every message is one binary WebSocket frame holding msgpack; numpy arrays travel as openpi's
+``{"__ndarray__": True, "data": <bytes>, "dtype": "<f4", "shape": [...]}`` (and scalars as
+``{"__npgeneric__": True, ...}``), so a stock `openpi-client` and vlash talk to each other
+unchanged. No pickle anywhere: the decoder is strict and builds only dicts, lists, scalars,
+strings, bytes and numeric / bool arrays. It refuses object / void / string dtypes and big-endian
+ones, a shape that does not match its bytes, more than `MAX_NDIM` dimensions, a dimension
+over `MAX_DIM`, and (via msgpack's own limits) containers or strings longer than the message.
+msgpack integers are 64-bit by construction, and the nesting is bounded (`MAX_DEPTH`).
 
-    MAGIC (4 bytes) | body length (uint32, big-endian) | body
-    body = header length (uint32) | header (UTF-8 JSON object) | buffer 0 | buffer 1 | ...
+vlash's extensions are keys the openpi side ignores:
 
-Arrays in the header are ``{"__nd__": i, "dtype": "<f4", "shape": [...]}`` pointing at buffer
-i; only plain numeric / bool dtypes pass (object, void, string and structured dtypes are
-refused on both ends). Images may travel as JPEG (``{"__jpeg__": i, "shape": ...}``, uint8
-H×W×3 or B×H×W×3, decoded with OpenCV). A frame longer than the receiver's limit is refused
-before its body is read.
+- the server's first frame (openpi's metadata) carries ``vlash_protocol`` and ``policy``
+  (the handshake: chunk size, action space, trained offsets, features);
+- a vlash request carries ``vlash: {"request_id", "tick", "rtc"}`` beside its (batched)
+  observation keys; an openpi request is one unbatched observation;
+- a reply is ``{"actions": ..., "server_timing": {...}}`` (openpi's) plus, for vlash,
+  ``vlash: {"request_id", "compute_s", "stages", "error"}``;
+- images may travel as JPEG (``{"__jpeg__": True, "data", "shape"}``, vlash clients only):
+  the size in the JPEG's own header is checked against the limit before anything is decoded.
 """
 
 from __future__ import annotations
 
-import json
 import math
-import socket
-import struct
 from collections.abc import Mapping
-from dataclasses import asdict
+from dataclasses import asdict, dataclass
 from typing import Any
 
+import msgpack
 import numpy as np
 
 from vlash.core.action_space import ActionSpace
 from vlash.runtime.interfaces import PREFIX_USES, InferenceRequest, RTCGuidance
 
-PROTOCOL_VERSION = 1
-MAGIC = b"VLS1"
+PROTOCOL_VERSION = 2
+"""vlash's extension version (1 was the length-prefixed TCP framing before WebSocket)."""
 DEFAULT_MAX_MESSAGE_BYTES = 32 * 1024 * 1024
 """32 MiB: several full-size camera frames as raw uint8, far above what a request needs."""
-MAX_HEADER_BYTES = 1024 * 1024
 MAX_NDIM = 8
-_FRAME = struct.Struct("!4sI")
-_U32 = struct.Struct("!I")
+MAX_DIM = 1 << 31
+MAX_DEPTH = 32
 ALLOWED_DTYPES = frozenset(
     np.dtype(t).str
     for t in ("bool", "u1", "i1", "<u2", "<i2", "<u4", "<i4", "<u8", "<i8", "<f2", "<f4", "<f8")
 )
 """Little-endian numeric dtypes (and bool); everything else is refused."""
+EXTENSION_KEY = "vlash"
 
 
 class ProtocolError(ValueError):
@@ -52,12 +57,20 @@ class MessageTooLarge(ProtocolError):
     pass
 
 
-# ---- arrays and values ----------------------------------------------------------------
+@dataclass(frozen=True)
+class Limits:
+    """What a decoder accepts: the message size, and per image its pixel count (H x W)."""
+
+    max_message_bytes: int = DEFAULT_MAX_MESSAGE_BYTES
+    max_image_pixels: int = 4096 * 4096
 
 
-def _array_dtype(arr: np.ndarray) -> np.dtype:
+# ---- encoding -----------------------------------------------------------------------------
+
+
+def _array_dtype(arr: np.ndarray | np.generic) -> np.dtype:
     dt = arr.dtype
-    if dt.kind in "OVSUMm" or dt.fields is not None or dt.hasobject:
+    if dt.kind in "OVSUMmc" or dt.fields is not None or dt.hasobject:
         raise ProtocolError(f"dtype {dt} is not allowed on the wire (numeric or bool only)")
     dt = dt.newbyteorder("<") if dt.byteorder == ">" else dt
     if dt.str not in ALLOWED_DTYPES:
@@ -65,245 +78,223 @@ def _array_dtype(arr: np.ndarray) -> np.dtype:
     return dt
 
 
-def _encode_value(value: Any, buffers: list[bytes | memoryview], jpeg_quality: int | None) -> Any:
-    if isinstance(value, np.ndarray | np.generic) and not isinstance(value, np.str_):
-        arr = np.asarray(value)
-        if (
-            jpeg_quality is not None
-            and arr.dtype == np.uint8
-            and arr.ndim in (3, 4)
-            and arr.shape[-1] == 3
-        ):
-            return _encode_jpeg(arr, buffers, jpeg_quality)
-        dt = _array_dtype(arr)
-        arr = np.require(arr, dtype=dt, requirements="C")
-        buffers.append(memoryview(arr).cast("B"))
-        return {"__nd__": len(buffers) - 1, "dtype": dt.str, "shape": list(arr.shape)}
-    if isinstance(value, Mapping):
-        out = {}
-        for k, v in value.items():
-            if not isinstance(k, str):
-                raise ProtocolError(f"mapping keys must be strings, got {type(k).__name__}")
-            if k.startswith("__"):
-                raise ProtocolError(f"key {k!r}: keys starting with '__' are reserved")
-            out[k] = _encode_value(v, buffers, jpeg_quality)
-        return out
-    if isinstance(value, list | tuple):
-        return [_encode_value(v, buffers, jpeg_quality) for v in value]
-    if value is None or isinstance(value, bool | int | str):
-        return value
-    if isinstance(value, float):
-        if not math.isfinite(value):
-            raise ProtocolError("non-finite floats are not allowed in a header")
-        return value
-    raise ProtocolError(f"type {type(value).__name__} cannot be sent")
+def _default(obj: Any) -> Any:
+    """msgpack's hook for what it cannot pack itself: numpy arrays and scalars (openpi's form)."""
+    if isinstance(obj, np.ndarray):
+        dt = _array_dtype(obj)
+        arr = np.require(obj, dtype=dt, requirements="C")
+        return {b"__ndarray__": True, b"data": arr.tobytes(), b"dtype": dt.str, b"shape": arr.shape}
+    if isinstance(obj, np.generic):
+        dt = _array_dtype(obj)
+        return {b"__npgeneric__": True, b"data": obj.item(), b"dtype": dt.str}
+    if isinstance(obj, JPEG):
+        return {b"__jpeg__": True, b"data": obj.data, b"shape": list(obj.shape)}
+    raise ProtocolError(f"type {type(obj).__name__} cannot be sent")
 
 
-def _encode_jpeg(arr: np.ndarray, buffers: list[bytes | memoryview], quality: int) -> Any:
+def packb(message: Any) -> bytes:
+    """`message` as one msgpack frame; ProtocolError for anything the wire does not carry."""
+    try:
+        return msgpack.packb(message, default=_default, use_bin_type=True, strict_types=False)
+    except ProtocolError:
+        raise
+    except (TypeError, ValueError, OverflowError) as e:
+        raise ProtocolError(f"cannot encode: {e}") from None
+
+
+@dataclass(frozen=True)
+class JPEG:
+    """A camera frame to send JPEG-compressed (vlash clients only; see `compress_images`)."""
+
+    data: bytes
+    shape: tuple[int, ...]
+
+
+def compress_images(observation: Mapping[str, Any], quality: int) -> dict[str, Any]:
+    """uint8 H x W x 3 (or B x H x W x 3, one JPEG each) camera frames as JPEG."""
     import cv2  # optional: only a client that asks for JPEG needs OpenCV
 
-    frames = arr if arr.ndim == 4 else arr[None]
-    idx = []
-    for frame in frames:
-        ok, data = cv2.imencode(
-            ".jpg", np.ascontiguousarray(frame[..., ::-1]), [cv2.IMWRITE_JPEG_QUALITY, quality]
-        )
-        if not ok:
-            raise ProtocolError("JPEG encoding failed")
-        buffers.append(data.tobytes())
-        idx.append(len(buffers) - 1)
-    return {"__jpeg__": idx, "shape": list(arr.shape)}
-
-
-def _decode_value(value: Any, buffers: list[memoryview], depth: int = 0) -> Any:
-    if depth > 16:
-        raise ProtocolError("header nested too deeply")
-    if isinstance(value, dict):
-        if "__nd__" in value:
-            return _decode_array(value, buffers)
-        if "__jpeg__" in value:
-            return _decode_jpeg(value, buffers)
-        if any(k.startswith("__") for k in value):
-            raise ProtocolError(f"unknown reserved key in {sorted(value)}")
-        return {k: _decode_value(v, buffers, depth + 1) for k, v in value.items()}
-    if isinstance(value, list):
-        return [_decode_value(v, buffers, depth + 1) for v in value]
-    return value
-
-
-def _shape_of(spec: Mapping[str, Any]) -> tuple[int, ...]:
-    shape = spec.get("shape")
-    if (
-        not isinstance(shape, list)
-        or len(shape) > MAX_NDIM
-        or not all(isinstance(s, int) and not isinstance(s, bool) and s >= 0 for s in shape)
-    ):
-        raise ProtocolError(f"bad array shape {shape!r}")
-    return tuple(shape)
-
-
-def _buffer(spec: Mapping[str, Any], key: str, buffers: list[memoryview]) -> memoryview:
-    i = spec.get(key)
-    if not isinstance(i, int) or isinstance(i, bool) or not 0 <= i < len(buffers):
-        raise ProtocolError(f"array refers to buffer {i!r}, the message has {len(buffers)}")
-    return buffers[i]
-
-
-def _decode_array(spec: Mapping[str, Any], buffers: list[memoryview]) -> np.ndarray:
-    if set(spec) != {"__nd__", "dtype", "shape"}:
-        raise ProtocolError(f"array fields {sorted(spec)}, expected ['__nd__', 'dtype', 'shape']")
-    dtype = spec["dtype"]
-    if not isinstance(dtype, str) or dtype not in ALLOWED_DTYPES:
-        raise ProtocolError(f"dtype {dtype!r} is not allowed (numeric or bool only)")
-    dt = np.dtype(dtype)
-    shape = _shape_of(spec)
-    buf = _buffer(spec, "__nd__", buffers)
-    if math.prod(shape) * dt.itemsize != len(buf):
-        raise ProtocolError(f"array of {dtype} {list(shape)} does not match its {len(buf)} bytes")
-    return np.frombuffer(buf, dtype=dt).reshape(shape).copy()
-
-
-def _decode_jpeg(spec: Mapping[str, Any], buffers: list[memoryview]) -> np.ndarray:
-    import cv2
-
-    if set(spec) != {"__jpeg__", "shape"} or not isinstance(spec["__jpeg__"], list):
-        raise ProtocolError(f"jpeg fields {sorted(spec)}, expected ['__jpeg__', 'shape']")
-    shape = _shape_of(spec)
-    frames = []
-    for i in spec["__jpeg__"]:
-        data = np.frombuffer(_buffer({"i": i}, "i", buffers), dtype=np.uint8)
-        img = cv2.imdecode(data, cv2.IMREAD_COLOR)
-        if img is None:
-            raise ProtocolError("a JPEG image could not be decoded")
-        frames.append(img[..., ::-1])
-    out = np.stack(frames) if frames else np.zeros((0,), np.uint8)
-    if len(shape) == 3 and len(frames) == 1:
-        out = out[0]
-    if tuple(out.shape) != shape:
-        raise ProtocolError(f"JPEG images of shape {list(out.shape)}, header says {list(shape)}")
-    return np.ascontiguousarray(out)
-
-
-# ---- frames ---------------------------------------------------------------------------
-
-
-def encode(
-    message: Mapping[str, Any], *, jpeg_quality: int | None = None
-) -> list[bytes | memoryview]:
-    """`message` (a dict with a string ``type``) as the pieces of one frame, to be written in
-    order (`send` does); arrays are not copied."""
-    if not isinstance(message.get("type"), str):
-        raise ProtocolError("a message needs a string 'type'")
-    buffers: list[bytes | memoryview] = []
-    header = _encode_value(dict(message), buffers, jpeg_quality)
-    header["__buffers__"] = [len(b) if isinstance(b, bytes) else b.nbytes for b in buffers]
-    head = json.dumps(header, separators=(",", ":"), allow_nan=False).encode()
-    body_len = _U32.size + len(head) + sum(header["__buffers__"])
-    return [_FRAME.pack(MAGIC, body_len), _U32.pack(len(head)), head, *buffers]
-
-
-def frame_bytes(pieces: list[bytes | memoryview]) -> int:
-    return sum(len(p) if isinstance(p, bytes) else p.nbytes for p in pieces)
-
-
-def decode_body(body: bytes | bytearray | memoryview) -> dict[str, Any]:
-    """A frame's body as a message; ProtocolError for anything malformed."""
-    view = memoryview(body)
-    if len(view) < _U32.size:
-        raise ProtocolError("frame body shorter than its header length")
-    (head_len,) = _U32.unpack(view[: _U32.size])
-    if head_len > MAX_HEADER_BYTES or _U32.size + head_len > len(view):
-        raise ProtocolError(f"header length {head_len} does not fit the frame")
-    try:
-        header = json.loads(bytes(view[_U32.size : _U32.size + head_len]))
-    except (UnicodeDecodeError, json.JSONDecodeError, RecursionError) as e:
-        raise ProtocolError(f"header is not JSON: {e}") from None
-    if not isinstance(header, dict) or not isinstance(header.get("type"), str):
-        raise ProtocolError("header must be a JSON object with a string 'type'")
-    sizes = header.pop("__buffers__", [])
-    if not isinstance(sizes, list) or not all(
-        isinstance(s, int) and not isinstance(s, bool) and s >= 0 for s in sizes
-    ):
-        raise ProtocolError("bad '__buffers__' list")
-    offset = _U32.size + head_len
-    if offset + sum(sizes) != len(view):
-        raise ProtocolError(f"buffers of {sum(sizes)} bytes do not fill the frame")
-    buffers = []
-    for s in sizes:
-        buffers.append(view[offset : offset + s])
-        offset += s
-    out = _decode_value(header, buffers)
-    assert isinstance(out, dict)
+    out: dict[str, Any] = {}
+    for k, v in observation.items():
+        if (
+            isinstance(v, np.ndarray)
+            and v.dtype == np.uint8
+            and v.ndim in (3, 4)
+            and v.shape[-1] == 3
+        ):
+            frames = v if v.ndim == 4 else v[None]
+            datas = []
+            for f in frames:
+                ok, data = cv2.imencode(
+                    ".jpg", np.ascontiguousarray(f[..., ::-1]), [cv2.IMWRITE_JPEG_QUALITY, quality]
+                )
+                if not ok:
+                    raise ProtocolError("JPEG encoding failed")
+                datas.append(JPEG(data.tobytes(), tuple(f.shape)))
+            out[k] = datas if v.ndim == 4 else datas[0]
+        else:
+            out[k] = v
     return out
 
 
-def send(sock: socket.socket, pieces: list[bytes | memoryview]) -> int:
-    """Write one frame (the pieces of `encode`); returns its size in bytes."""
-    sock.sendall(b"".join(pieces))
-    return frame_bytes(pieces)
+# ---- decoding -----------------------------------------------------------------------------
 
 
-def _recv_exact(sock: socket.socket, n: int) -> bytearray:
-    buf = bytearray(n)
-    view = memoryview(buf)
-    got = 0
-    while got < n:
-        k = sock.recv_into(view[got:], n - got)
-        if k == 0:
-            raise ConnectionError("connection closed by the peer")
-        got += k
-    return buf
+def _key(obj: Mapping[Any, Any], name: str) -> Any:
+    v = obj.get(name.encode())
+    return obj.get(name) if v is None else v
 
 
-def recv(sock: socket.socket, max_bytes: int) -> tuple[dict[str, Any], int]:
-    """Read one frame: (message, its size). ConnectionError when the peer closed;
-    MessageTooLarge before reading a body over `max_bytes`; ProtocolError when malformed
-    (after a bad magic or an oversized length the stream cannot be resynchronised: close it)."""
-    magic, length = _FRAME.unpack(_recv_exact(sock, _FRAME.size))
-    if magic != MAGIC:
-        raise ProtocolError(f"bad frame magic {bytes(magic)!r} (not a vlash client/server?)")
-    if length > max_bytes:
-        raise MessageTooLarge(f"message of {length} bytes exceeds the limit of {max_bytes}")
-    return decode_body(_recv_exact(sock, length)), _FRAME.size + length
+def _shape(raw: Any) -> tuple[int, ...]:
+    if (
+        not isinstance(raw, list | tuple)
+        or len(raw) > MAX_NDIM
+        or not all(
+            isinstance(s, int) and not isinstance(s, bool) and 0 <= s <= MAX_DIM for s in raw
+        )
+    ):
+        raise ProtocolError(f"bad array shape {raw!r}")
+    return tuple(raw)
 
 
-# ---- requests -----------------------------------------------------------------------
+def _dtype(raw: Any) -> np.dtype:
+    if isinstance(raw, bytes):
+        raw = raw.decode("ascii", "replace")
+    if not isinstance(raw, str) or raw not in ALLOWED_DTYPES:
+        raise ProtocolError(f"dtype {raw!r} is not allowed (little-endian numeric or bool only)")
+    return np.dtype(raw)
 
 
-def decode_request(msg: Mapping[str, Any]) -> InferenceRequest:
-    """An ``infer`` message as the InferenceRequest a local worker would get."""
-    rid, tick = msg.get("request_id"), msg.get("tick")
-    if not all(isinstance(v, int) and not isinstance(v, bool) for v in (rid, tick)):
-        raise ProtocolError("infer: request_id and tick must be integers")
-    obs = msg.get("observation")
-    if not isinstance(obs, dict) or not obs:
-        raise ProtocolError("infer: observation must be a non-empty object")
-    rtc = msg.get("rtc")
-    guide = None
-    if rtc is not None:
-        keys = {"prev_actions", "num_valid", "delay", "execution_horizon"}
-        # "use" (guidance | prefix) is optional: a client that predates it sends guidance
-        if not isinstance(rtc, dict) or not keys <= set(rtc) <= keys | {"use"}:
-            raise ProtocolError("infer: bad rtc guidance")
-        prev = rtc["prev_actions"]
-        ints = [rtc["num_valid"], rtc["delay"], rtc["execution_horizon"]]
-        use = rtc.get("use", "guidance")
-        if (
-            not isinstance(prev, np.ndarray)
-            or not all(isinstance(v, int) and not isinstance(v, bool) for v in ints)
-            or use not in PREFIX_USES
-        ):
-            raise ProtocolError("infer: bad rtc guidance")
-        guide = RTCGuidance(prev, ints[0], ints[1], ints[2], use=use)
-    assert isinstance(rid, int) and isinstance(tick, int)
-    return InferenceRequest(rid, tick, obs, guide)
+def _decode_ndarray(obj: Mapping[Any, Any]) -> np.ndarray:
+    dt, shape, data = _dtype(_key(obj, "dtype")), _shape(_key(obj, "shape")), _key(obj, "data")
+    if not isinstance(data, bytes):
+        raise ProtocolError("array data must be bytes")
+    if math.prod(shape) * dt.itemsize != len(data):
+        raise ProtocolError(f"array of {dt.str} {list(shape)} does not match its {len(data)} bytes")
+    return np.frombuffer(data, dtype=dt).reshape(shape).copy()
+
+
+def _decode_npgeneric(obj: Mapping[Any, Any]) -> np.generic:
+    dt, data = _dtype(_key(obj, "dtype")), _key(obj, "data")
+    if not isinstance(data, bool | int | float):
+        raise ProtocolError("numpy scalar data must be a number")
+    try:
+        return dt.type(data)
+    except (OverflowError, ValueError) as e:
+        raise ProtocolError(f"numpy scalar: {e}") from None
+
+
+def jpeg_size(data: bytes) -> tuple[int, int]:
+    """(height, width) from a JPEG's start-of-frame header, without decoding it."""
+    i, n = 2, len(data)
+    if data[:2] != b"\xff\xd8":
+        raise ProtocolError("not a JPEG (no start-of-image marker)")
+    while i + 4 <= n:
+        if data[i] != 0xFF:
+            raise ProtocolError("malformed JPEG header")
+        marker = data[i + 1]
+        if marker in (0xD8, 0x01) or 0xD0 <= marker <= 0xD7:
+            i += 2
+            continue
+        length = int.from_bytes(data[i + 2 : i + 4], "big")
+        if 0xC0 <= marker <= 0xCF and marker not in (0xC4, 0xC8, 0xCC):
+            if i + 9 > n:
+                break
+            return int.from_bytes(data[i + 5 : i + 7], "big"), int.from_bytes(
+                data[i + 7 : i + 9], "big"
+            )
+        i += 2 + length
+    raise ProtocolError("JPEG without a frame header")
+
+
+def _decode_jpeg(obj: Mapping[Any, Any], limits: Limits) -> np.ndarray:
+    import cv2
+
+    data, shape = _key(obj, "data"), _shape(_key(obj, "shape"))
+    if not isinstance(data, bytes) or len(shape) != 3 or shape[2] != 3:
+        raise ProtocolError("a JPEG needs bytes data and an H x W x 3 shape")
+    h, w = jpeg_size(data)
+    if h * w > limits.max_image_pixels:
+        raise ProtocolError(
+            f"JPEG of {h}x{w} pixels exceeds the limit of {limits.max_image_pixels}"
+        )
+    if (h, w) != shape[:2]:
+        raise ProtocolError(f"JPEG of {h}x{w}, the message says {shape[0]}x{shape[1]}")
+    img = cv2.imdecode(np.frombuffer(data, np.uint8), cv2.IMREAD_COLOR)
+    if img is None or img.shape != shape:
+        raise ProtocolError("a JPEG image could not be decoded")
+    return np.ascontiguousarray(img[..., ::-1])
+
+
+def _hook(limits: Limits):
+    def hook(obj: dict[Any, Any]) -> Any:
+        if _key(obj, "__ndarray__") is True:
+            return _decode_ndarray(obj)
+        if _key(obj, "__npgeneric__") is True:
+            return _decode_npgeneric(obj)
+        if _key(obj, "__jpeg__") is True:
+            return _decode_jpeg(obj, limits)
+        for k in obj:
+            if not isinstance(k, str):
+                raise ProtocolError(f"mapping keys must be strings, got {type(k).__name__}")
+        return obj
+
+    return hook
+
+
+def _depth(value: Any, depth: int = 0) -> None:
+    if depth > MAX_DEPTH:
+        raise ProtocolError(f"message nested deeper than {MAX_DEPTH}")
+    if isinstance(value, dict):
+        for v in value.values():
+            _depth(v, depth + 1)
+    elif isinstance(value, list):
+        for v in value:
+            _depth(v, depth + 1)
+
+
+def unpackb(data: bytes | bytearray | memoryview, limits: Limits = Limits()) -> Any:
+    """One frame decoded; ProtocolError for anything malformed or over a limit."""
+    if len(data) > limits.max_message_bytes:
+        raise MessageTooLarge(
+            f"message of {len(data)} bytes exceeds the limit of {limits.max_message_bytes}"
+        )
+    n = len(data)
+    try:
+        out = msgpack.unpackb(
+            data,
+            object_hook=_hook(limits),
+            raw=False,
+            strict_map_key=False,
+            use_list=True,
+            max_str_len=n,
+            max_bin_len=n,
+            max_array_len=n,
+            max_map_len=n,
+            max_ext_len=0,
+        )
+    except ProtocolError:
+        raise
+    except RecursionError:
+        raise ProtocolError(f"message nested deeper than {MAX_DEPTH}") from None
+    except Exception as e:  # msgpack's ExtraData, FormatError, StackError, UnicodeDecodeError, ...
+        raise ProtocolError(f"not a msgpack message: {type(e).__name__}: {e}") from None
+    _depth(out)
+    return out
+
+
+# ---- requests and replies ---------------------------------------------------------------
+
+
+def _int(v: Any) -> bool:
+    return isinstance(v, int) and not isinstance(v, bool)
 
 
 def encode_request(
     req: InferenceRequest, observation: Mapping[str, Any] | None = None
 ) -> dict[str, Any]:
-    """An InferenceRequest as an ``infer`` message (`observation` replaces the request's,
-    e.g. with resized images)."""
+    """A vlash request: the (batched) observation keys, and the extension (`observation`
+    replaces the request's, e.g. with resized or JPEG images)."""
     rtc = None
     if req.rtc is not None:
         rtc = {
@@ -313,20 +304,62 @@ def encode_request(
             "execution_horizon": int(req.rtc.execution_horizon),
             "use": str(req.rtc.use),
         }
-    return {
-        "type": "infer",
-        "request_id": int(req.request_id),
-        "tick": int(req.tick),
-        "observation": dict(req.observation if observation is None else observation),
-        "rtc": rtc,
-    }
+    obs = dict(req.observation if observation is None else observation)
+    if EXTENSION_KEY in obs:
+        raise ProtocolError(f"the observation key {EXTENSION_KEY!r} is reserved")
+    obs[EXTENSION_KEY] = {"request_id": int(req.request_id), "tick": int(req.tick), "rtc": rtc}
+    return obs
 
 
-# ---- metadata -------------------------------------------------------------------------
+def _batch(value: Any) -> Any:
+    """A list of same-shaped decoded JPEG frames (`compress_images` of a batch) as one array."""
+    if (
+        isinstance(value, list)
+        and value
+        and all(isinstance(v, np.ndarray) and v.ndim == 3 for v in value)
+        and len({v.shape for v in value}) == 1
+    ):
+        return np.stack(value)
+    return value
+
+
+def decode_request(msg: Any) -> InferenceRequest:
+    """A vlash request (a map with the ``vlash`` extension) as the InferenceRequest a local
+    worker would get."""
+    if not isinstance(msg, dict):
+        raise ProtocolError("a request must be a map")
+    ext = msg.get(EXTENSION_KEY)
+    if not isinstance(ext, dict):
+        raise ProtocolError("not a vlash request (no 'vlash' extension)")
+    rid, tick = ext.get("request_id"), ext.get("tick")
+    if not (_int(rid) and _int(tick)):
+        raise ProtocolError("request_id and tick must be integers")
+    obs = {k: _batch(v) for k, v in msg.items() if k != EXTENSION_KEY}
+    if not obs:
+        raise ProtocolError("the observation is empty")
+    rtc = ext.get("rtc")
+    guide = None
+    if rtc is not None:
+        keys = {"prev_actions", "num_valid", "delay", "execution_horizon"}
+        if not isinstance(rtc, dict) or not keys <= set(rtc) <= keys | {"use"}:
+            raise ProtocolError("bad rtc guidance")
+        prev = rtc["prev_actions"]
+        ints = [rtc["num_valid"], rtc["delay"], rtc["execution_horizon"]]
+        use = rtc.get("use", "guidance")
+        if not isinstance(prev, np.ndarray) or not all(map(_int, ints)) or use not in PREFIX_USES:
+            raise ProtocolError("bad rtc guidance")
+        guide = RTCGuidance(prev, ints[0], ints[1], ints[2], use=use)
+    assert isinstance(rid, int) and isinstance(tick, int)
+    return InferenceRequest(rid, tick, obs, guide)
+
+
+# ---- metadata -----------------------------------------------------------------------------
 
 
 def action_space_to_json(space: ActionSpace) -> dict[str, Any]:
-    return asdict(space)
+    """Lists, not tuples: what a decoded message holds, so metadata compares equal after a
+    round trip."""
+    return {k: list(v) if isinstance(v, tuple) else v for k, v in asdict(space).items()}
 
 
 def action_space_from_json(data: Any) -> ActionSpace:

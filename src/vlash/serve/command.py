@@ -1,8 +1,12 @@
 """`vlash serve --policy.path=... [--host=127.0.0.1] [--port=8765] [--policy.device=cuda]`.
 
-Loads the checkpoint once and serves it with `vlash.runtime.server.PolicyServer` until
-SIGINT / SIGTERM. Binding anything but loopback needs a token in the environment variable
-VLASH_SERVE_TOKEN (every client sends the same); TLS with ``--tls_cert`` / ``--tls_key``.
+Loads the checkpoint once and serves it on openpi's websocket policy protocol (WebSocket +
+msgpack numpy arrays; a stock `openpi-client` `WebsocketClientPolicy` works unchanged, and
+`vlash run --server` gets every mode through vlash's extension keys) with
+`vlash.runtime.server.PolicyServer`, until SIGINT / SIGTERM. ``GET /healthz`` answers OK.
+Binding anything but 127.0.0.1 needs a token (>= 16 bytes) in the environment variable
+VLASH_SERVE_TOKEN: openpi clients send it as ``api_key``, vlash clients answer a challenge;
+TLS with ``--tls_cert`` / ``--tls_key``.
 """
 
 from __future__ import annotations
@@ -23,6 +27,13 @@ from vlash.runtime.interfaces import ChunkPolicy
 log = logging.getLogger("vlash.serve")
 
 TOKEN_ENV = "VLASH_SERVE_TOKEN"
+DESCRIPTION = (
+    "Serve a policy on openpi's websocket policy protocol (WebSocket + msgpack): a stock "
+    "openpi-client WebsocketClientPolicy(host, port, api_key=TOKEN) gets {'actions': [H, A]} "
+    "per unbatched observation; vlash run --server=ws://HOST:PORT gets every mode (RTC, "
+    "offsets, quantization). GET /healthz answers OK. Any bind but 127.0.0.1 needs "
+    "VLASH_SERVE_TOKEN (>= 16 bytes)."
+)
 
 
 @dataclass
@@ -52,13 +63,25 @@ def load(cfg: ServePolicyConfig) -> tuple[ChunkPolicy, dict[str, Any]]:
 class ServeConfig:
     policy: ServePolicyConfig = field(default_factory=ServePolicyConfig)
     host: str = "127.0.0.1"
-    """Any other address needs VLASH_SERVE_TOKEN set (and a firewall rule: see docs/remote.md)."""
+    """Any other address (other loopback ones and ::1 too) needs VLASH_SERVE_TOKEN set (and a
+    firewall rule: see docs/remote.md)."""
     port: int = 8765
     """0: a free port (printed at start-up)."""
     tls_cert: str | None = None
     tls_key: str | None = None
     max_message_mb: float = 32.0
     max_clients: int = 64
+    """Open sessions; when full, one idle for 30 s is evicted for a new client."""
+    max_batch: int = 8
+    """Observations per request (an openpi client sends one)."""
+    max_image_pixels: int = 1920 * 1200
+    """Per camera frame (a JPEG's size is read from its header, before decoding)."""
+    idle_timeout_s: float = 300.0
+    message_timeout_s: float = 10.0
+    """A message, once its first bytes arrived, must arrive whole within this long."""
+    obs_map: dict[str, str] | None = None
+    """openpi clients: their observation key -> the policy's (default: prompt -> task,
+    observation/<cam> -> observation.images.<cam>, observation/state -> observation.state)."""
 
 
 def ssl_context(cert: str | None, key: str | None) -> ssl.SSLContext | None:
@@ -72,17 +95,16 @@ def ssl_context(cert: str | None, key: str | None) -> ssl.SSLContext | None:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    import draccus
+    from draccus.argparsing import ArgumentParser
 
-    from vlash.runtime.server import PolicyServer
+    from vlash.runtime.server import PolicyServer, ServeLimits
 
     if not logging.getLogger().handlers:
         logging.basicConfig(
             level=logging.INFO, format="%(asctime)s %(levelname)s %(name)s: %(message)s"
         )
-    cfg = draccus.parse(
-        ServeConfig, args=list(sys.argv[1:] if argv is None else argv), prog="vlash serve"
-    )
+    parser = ArgumentParser(ServeConfig, prog="vlash serve", description=DESCRIPTION)
+    cfg = parser.parse_args(list(sys.argv[1:] if argv is None else argv))
     token = os.environ.get(TOKEN_ENV) or None
     try:
         ctx = ssl_context(cfg.tls_cert, cfg.tls_key)
@@ -94,8 +116,15 @@ def main(argv: Sequence[str] | None = None) -> int:
             port=cfg.port,
             token=token,
             ssl_context=ctx,
-            max_message_bytes=int(cfg.max_message_mb * 1024 * 1024),
-            max_clients=cfg.max_clients,
+            limits=ServeLimits(
+                max_clients=cfg.max_clients,
+                max_message_bytes=int(cfg.max_message_mb * 1024 * 1024),
+                max_batch=cfg.max_batch,
+                max_image_pixels=cfg.max_image_pixels,
+                idle_timeout_s=cfg.idle_timeout_s,
+                message_timeout_s=cfg.message_timeout_s,
+            ),
+            obs_map=cfg.obs_map,
         ).start()
     except (ValueError, FileNotFoundError, OSError) as e:
         print(f"vlash serve: error: {e}", file=sys.stderr)
@@ -105,7 +134,8 @@ def main(argv: Sequence[str] | None = None) -> int:
         signal.signal(sig, lambda *_: stop.set())
     print(
         f"vlash serve: {meta['policy_type']} (H={meta['horizon']}) on {cfg.host}:{server.port}"
-        f"{' (TLS)' if ctx else ''}{' (token required)' if token else ''}",
+        f"{' (TLS)' if ctx else ''}{' (token required)' if token else ''}; openpi websocket "
+        "protocol",
         flush=True,
     )
     try:
