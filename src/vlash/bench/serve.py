@@ -180,13 +180,71 @@ def serve_main(argv: list[str]) -> int:
     return 0
 
 
+def openpi_serve_main(argv: list[str]) -> int:
+    """Hidden: ``_serve_openpi --ckpt DIR --port P --model_ms M``: the same checkpoint behind
+    openpi's own `WebsocketPolicyServer` (PyPI's openpi-server, its code unchanged), so the
+    robot side talks to a stock openpi server; the policy adapter maps openpi's unbatched
+    keys to the model's and back, and is timed by openpi's server (``infer_ms``)."""
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--ckpt", required=True)
+    ap.add_argument("--port", type=int, required=True)
+    ap.add_argument("--model_ms", type=float, default=0.0)
+    a = ap.parse_args(argv)
+    import torch
+    from openpi_client import base_policy
+    from openpi_server.websocket_policy_server import (
+        WebsocketPolicyServer,
+    )
+
+    from vlash.policies import serving
+    from vlash.policies.padded import PaddedLatency
+    from vlash.runtime.interfaces import ChunkPolicy
+    from vlash.runtime.server import PolicyServer
+
+    torch.set_num_threads(1)
+    policy: ChunkPolicy
+    policy, meta = serving.load(a.ckpt, num_threads=1)
+    if a.model_ms > 0:
+        policy = PaddedLatency(policy, a.model_ms / 1e3)
+    to_vlash = PolicyServer(policy, meta)._map_openpi  # openpi names -> the model's, batched
+
+    class Adapter(base_policy.BasePolicy):
+        def infer(self, obs: dict[str, Any]) -> dict[str, Any]:
+            return {"actions": np.asarray(policy.infer(to_vlash(obs)))[0]}
+
+    server = WebsocketPolicyServer(Adapter(), host="127.0.0.1", port=a.port, metadata={})
+    print(f"PORT {a.port}", flush=True)
+    server.serve_forever()
+    return 0
+
+
+def openpi_pythonpath() -> str | None:
+    """A folder holding only openpi's two packages from .venv-openpi (scripts/openpi_env.sh),
+    for vlash's own interpreter: the openpi venv's numpy < 2 must not shadow this one's."""
+    root = Path(__file__).resolve().parents[3]
+    site = sorted((root / ".venv-openpi" / "lib").glob("python*/site-packages"))
+    if not site or not (site[0] / "openpi_server").exists():
+        return None
+    folder = Path(tempfile.mkdtemp(prefix="vlash_openpi_pkgs_"))
+    for name in ("openpi_client", "openpi_server"):
+        (folder / name).symlink_to(site[0] / name)
+    return str(folder)
+
+
 class ServerProc:
     def __init__(
-        self, ckpt: Path, model_ms: float, port: int = 0, env: dict[str, str] | None = None
+        self,
+        ckpt: Path,
+        model_ms: float,
+        port: int = 0,
+        env: dict[str, str] | None = None,
+        kind: str = "_serve",
     ):
         self.ckpt, self.model_ms, self.env = ckpt, model_ms, env
+        if kind == "_serve_openpi" and port == 0:
+            port = _free_port()
         self.proc = subprocess.Popen(
-            [sys.executable, "-m", "vlash.bench.serve", "_serve", "--ckpt", str(ckpt),
+            [sys.executable, "-m", "vlash.bench.serve", kind, "--ckpt", str(ckpt),
              "--port", str(port), "--model_ms", str(model_ms)],
             stdout=subprocess.PIPE, text=True, env=env or dict(os.environ, OMP_NUM_THREADS="1"),
             preexec_fn=kill_with_parent,  # a killed benchmark leaves no server running
@@ -199,6 +257,8 @@ class ServerProc:
             self.stop()
             raise RuntimeError(f"the vlash server did not start: {line!r}")
         self.port = int(line.split()[1])
+        if kind == "_serve_openpi":  # openpi's server prints before it listens
+            _wait_listening(self.port, 60)
 
     def kill9(self) -> None:
         os.kill(self.proc.pid, signal.SIGKILL)
@@ -215,6 +275,26 @@ class ServerProc:
             except subprocess.TimeoutExpired:
                 os.kill(self.proc.pid, signal.SIGKILL)
                 self.proc.wait(5)
+
+
+def _free_port() -> int:
+    import socket
+
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return int(s.getsockname()[1])
+
+
+def _wait_listening(port: int, timeout_s: float) -> None:
+    import socket
+
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline:
+        with socket.socket() as s:
+            if s.connect_ex(("127.0.0.1", port)) == 0:
+                return
+        time.sleep(0.1)
+    raise RuntimeError(f"nothing listens on port {port} after {timeout_s:g} s")
 
 
 # ---- vlash: the engine on the simulated robot ---------------------------------------------
@@ -244,16 +324,27 @@ def run_vlash(
     *,
     image_size: int = 224,
     anchor: bool = False,
+    openpi: bool = False,
 ) -> dict[str, Any]:
-    """The engine at 50 Hz on the simulated arm (one camera) with a RemoteWorker."""
+    """The engine at 50 Hz on the simulated arm (one camera) with a RemoteWorker (to a stock
+    openpi server with `openpi`: unbatched observations, its horizon given, absolute joint
+    targets)."""
     from vlash.runtime.adapters import LeRobotRobot
     from vlash.runtime.clock import WallClock
     from vlash.runtime.engine import Engine, EngineConfig
     from vlash.runtime.remote import RemoteWorker
 
-    worker = RemoteWorker(f"127.0.0.1:{port}", backoff_s=(0.05, 0.5), reconnect_timeout_s=30)
+    worker = RemoteWorker(
+        f"127.0.0.1:{port}",
+        backoff_s=(0.05, 0.5),
+        reconnect_timeout_s=30,
+        horizon=CHUNK if openpi else None,
+    )
     sim = sim_robot(image_size, anchor)
     task = TASK if anchor else "reach the red target"
+    if openpi:
+        names = [k for k, v in sim.observation_features.items() if v is float]
+        worker.use_action_space(LeRobotRobot.default_action_space(names, list(sim.action_features)))
     robot = LeRobotRobot(sim, task=task, action_space=worker.spec.action_space)
     offsets = worker.metadata.get("trained_offsets")
     cfg = EngineConfig(
@@ -263,13 +354,24 @@ def run_vlash(
     )  # fmt: skip
     engine = Engine(robot, worker, cfg, WallClock(FPS))
     restarted: list[ServerProc] = []
+    restart_s: list[float] = []
+    restart_error: list[str] = []
+    run_over = threading.Event()
     outage_thread: threading.Thread | None = None
     if kill is not None:
 
         def outage() -> None:
             time.sleep(duration_s / 4)
             kill.kill9()
-            restarted.append(ServerProc(kill.ckpt, kill.model_ms, port, env=kill.env))
+            t_kill = time.perf_counter()
+            try:
+                restarted.append(ServerProc(kill.ckpt, kill.model_ms, port, env=kill.env))
+                restart_s.append(time.perf_counter() - t_kill)
+            except Exception as e:  # recorded: a restart that failed is a result too
+                restart_error.append(f"{type(e).__name__}: {e}")
+            # the restarted server dies with this thread (PR_SET_PDEATHSIG follows the
+            # thread that started it): live until the run is over
+            run_over.wait()
 
         outage_thread = threading.Thread(target=outage, daemon=True)
         outage_thread.start()
@@ -278,6 +380,7 @@ def run_vlash(
     finally:
         if sim.is_connected:
             sim.disconnect()
+        run_over.set()
         if outage_thread is not None:
             outage_thread.join(120)  # the restarted server is stopped below, by its pid
     rtt = worker.round_trips_s
@@ -295,7 +398,7 @@ def run_vlash(
     first = int(np.argmax(ids >= 0)) if (ids >= 0).any() else len(ids)
     periods = np.diff(np.asarray(tl.times_s))
     ok_ids = {r.request_id for r in tl.inferences if r.status == "ok"}
-    out = {
+    out: dict[str, Any] = {
         "obs_to_action_p50_ms": 1e3 * (_pct(rtt, 50) or 0),
         "obs_to_action_p99_ms": 1e3 * (_pct(rtt, 99) or 0),
         "overhead_p50_ms": 1e3 * (_pct(over, 50) or 0),
@@ -314,6 +417,9 @@ def run_vlash(
     for p in restarted:
         p.stop()
     out["_restarted"] = bool(restarted)
+    if kill is not None:
+        out["restart_s"] = restart_s[0] if restart_s else None
+        out["restart_error"] = restart_error[0] if restart_error else None
     return out
 
 
@@ -509,6 +615,58 @@ def load_test(port: int, clients: int, requests: int) -> dict[str, Any]:
     return {"clients": clients, "p99_ms": 1e3 * (_pct(rtts, 99) or 0), "errors": errors[0]}
 
 
+def attack(port: int, requests: int, slow: int = 200) -> dict[str, Any]:
+    """A well-behaved client's round trip p99 alone, then while `slow` connections are held
+    open by peers that send one byte a second (slowloris: an HTTP upgrade never finished);
+    how many of those the server cut, and how soon."""
+    import socket
+
+    alone = load_test(port, 1, requests)
+    stop = threading.Event()
+    socks: list[socket.socket] = []
+    cut: list[float] = []
+    lock = threading.Lock()
+    t0 = time.monotonic()
+
+    def drip() -> None:
+        while not stop.wait(1.0):
+            for s in list(socks):
+                try:
+                    s.send(b"X")
+                except OSError:
+                    with lock:
+                        socks.remove(s)
+                        cut.append(time.monotonic() - t0)
+                    s.close()
+
+    for _ in range(slow):
+        try:
+            s = socket.create_connection(("127.0.0.1", port), timeout=2)
+            s.send(b"GET / HTTP/1.1\r\nHost: x\r\n")
+            socks.append(s)
+        except OSError:
+            cut.append(time.monotonic() - t0)  # refused at once
+    dripper = threading.Thread(target=drip, daemon=True)
+    dripper.start()
+    try:
+        loaded = load_test(port, 1, requests)
+    finally:
+        stop.set()
+        dripper.join(5)
+        for s in socks:
+            s.close()
+    ratio = loaded["p99_ms"] / alone["p99_ms"] if alone["p99_ms"] > 0 else None
+    return {
+        "slow_connections": slow,
+        "good_client_p99_ms_alone": alone["p99_ms"],
+        "good_client_p99_ms_under_attack": loaded["p99_ms"],
+        "good_client_p99_ratio": ratio,
+        "good_client_errors": alone["errors"] + loaded["errors"],
+        "slow_cut_by_server": len(cut),
+        "slow_cut_within_s_max": max(cut) if cut else None,
+    }
+
+
 def malformed_messages(port: int, n: int) -> tuple[int, int]:
     """n bad messages of several kinds on one vlash session; (sent, error replies received:
     each must get one, and the session must go on)."""
@@ -594,6 +752,34 @@ def side_by_side(
     return {"vlash": v, "lerobot": lr, "model": model, "checkpoint": str(ckpt)}
 
 
+def run_openpi(
+    ckpt: Path, model_ms: float, env: dict[str, str] | None, duration: float
+) -> dict[str, Any]:
+    """vlash's engine through the openpi protocol to openpi's own server (same checkpoint,
+    same arm); skipped, with the reason, without .venv-openpi (scripts/openpi_env.sh)."""
+    path = openpi_pythonpath()
+    if path is None:
+        return {"skipped": "no .venv-openpi with openpi-server: run scripts/openpi_env.sh"}
+    base = env or dict(os.environ, OMP_NUM_THREADS="1")
+    srv = ServerProc(
+        ckpt,
+        model_ms,
+        env={**base, "PYTHONPATH": os.pathsep.join([path, base.get("PYTHONPATH", "")])},
+        kind="_serve_openpi",
+    )
+    try:
+        r = run_vlash(srv.port, duration, image_size=224, anchor=env is not None, openpi=True)
+        r.pop("_restarted")
+    finally:
+        srv.stop()
+    r["camera"] = "224x224"
+    r["server"] = "openpi-server 0.1.0's WebsocketPolicyServer (unchanged), the same checkpoint"
+    r["overhead_source"] = (
+        "round trip minus the server's infer_ms (openpi's timing of the policy call)"
+    )
+    return r
+
+
 def targets(out: dict[str, Any]) -> dict[str, Any]:
     v, lr, f = out["vlash"], out["lerobot"], out["faults"]
     ratio = (
@@ -609,6 +795,12 @@ def targets(out: dict[str, Any]) -> dict[str, Any]:
         and ratio <= 0.5
         and bool(lr.get("measured_in_this_run")),
         "no_crashes_no_stale": f["server_crashes"] == 0 and f["stale_actions_executed"] == 0,
+        "attack_good_client_p99_le_2x": (out.get("attack") or {}).get("good_client_p99_ratio")
+        is not None
+        and out["attack"]["good_client_p99_ratio"] <= 2.0,
+        "jitter_p99_le_lerobot_same_run": bool(lr.get("measured_in_this_run"))
+        and v["jitter_p99_ms"] <= lr.get("jitter_p99_ms", 0.0),
+        "ticks_executed_999": v["ticks_executed_frac"] >= 0.999,
     }
 
 
@@ -706,6 +898,8 @@ def main(argv: list[str] | None = None) -> int:
     argv = list(sys.argv[1:] if argv is None else argv)
     if argv and argv[0] == "_serve":
         return serve_main(argv[1:])
+    if argv and argv[0] == "_serve_openpi":
+        return openpi_serve_main(argv[1:])
     ap = argparse.ArgumentParser(prog="vlash bench serve")
     ap.add_argument("--quick", action="store_true")
     ap.add_argument("--json", default=None, help="write results here (and a PNG beside it)")
@@ -733,9 +927,12 @@ def main(argv: list[str] | None = None) -> int:
         k: {"vlash": r["vlash"], "lerobot": r["lerobot"]} for k, r in by_camera.items()
     }
     env = harness_env(work / "img224") if anchor_usable() else None
-    srv = ServerProc(Path(main_run["checkpoint"]), 0.0 if env else a.model_ms, env=env)
+    pad = 0.0 if env else a.model_ms
+    out["openpi"] = run_openpi(Path(main_run["checkpoint"]), pad, env, duration)
+    srv = ServerProc(Path(main_run["checkpoint"]), pad, env=env)
     try:
         out["load"] = [load_test(srv.port, c, 3 if a.quick else 10) for c in (1, 4, 16)]
+        out["attack"] = attack(srv.port, 20 if a.quick else 60)
         sent, replies = malformed_messages(srv.port, 1000)
         crashes = 0 if srv.alive() else 1
     finally:

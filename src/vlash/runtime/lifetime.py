@@ -49,5 +49,7 @@ def die_with_parent(parent: int) -> None:
 
 def kill_with_parent() -> None:
     """``preexec_fn`` of a ``subprocess.Popen`` child: SIGKILL when the parent dies (Linux;
-    a no-op elsewhere). Runs in the forked child before ``exec``: no threads, no imports."""
+    a no-op elsewhere). Runs in the forked child before ``exec``: no threads, no imports.
+    Linux ties the signal to the parent *thread*: start the child from a thread that lives
+    as long as the child should (a helper thread that returns kills its children)."""
     _pdeathsig()

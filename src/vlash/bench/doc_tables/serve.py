@@ -6,9 +6,17 @@ from typing import Any
 
 from vlash.bench.doc_tables import Table
 
-STACKS = {"vlash": "vlash", "lerobot": "LeRobot"}
+STACKS = {
+    "vlash": "vlash serve",
+    "lerobot": "LeRobot gRPC",
+    "openpi": "openpi's server (vlash's runtime in front)",
+}
 # what the bytes are, in a word (the JSON's `bytes_per_obs_source` says it in full)
-WIRE = {"vlash": "raw uint8", "lerobot": "pickle in protobuf"}
+WIRE = {
+    "vlash": "msgpack, raw uint8",
+    "lerobot": "pickle in protobuf",
+    "openpi": "msgpack, raw uint8",
+}
 # the targets `vlash.bench.serve.targets` checks: not measurements
 TARGET_OVERHEAD_MS, TARGET_RATIO = 5.0, 0.5
 
@@ -40,6 +48,9 @@ def side_by_side(payload: dict[str, Any]) -> str:
     ]
     out = [_row(head), "|" + "---|" * len(head)]
     for camera, stacks in payload["by_camera"].items():
+        openpi = payload.get("openpi") or {}
+        if openpi.get("camera") == camera and "skipped" not in openpi:
+            stacks = {**stacks, "openpi": openpi}
         best = min(stacks[s]["overhead_p50_ms"] for s in STACKS if s in stacks)
         for key, label in STACKS.items():
             r = stacks.get(key)
@@ -79,6 +90,21 @@ def side_by_side(payload: dict[str, Any]) -> str:
     out += ["", _row(["clients on one server", "obs->action p99", "errors"]), "|---|---|---|"]
     for r in payload["load"]:
         out.append(_row([str(r["clients"]), f"{r['p99_ms']:.0f} ms", str(r["errors"])]))
+    a = payload.get("attack")
+    if a:
+        ratio = a["good_client_p99_ratio"]
+        out += [
+            "",
+            f"Attack: {a['slow_connections']} slow connections held open (one byte a second, an "
+            f"HTTP upgrade never finished): a well-behaved client's round trip p99 "
+            f"{a['good_client_p99_ms_alone']:.0f} ms alone, {a['good_client_p99_ms_under_attack']:.0f} ms "
+            f"under attack ({ratio:.2f}x; target, not a measurement: <= 2x, "
+            f"{verdict[t.get('attack_good_client_p99_le_2x', False)]}), "
+            f"{a['good_client_errors']} errors; the server cut or refused "
+            f"{a['slow_cut_by_server']} of the {a['slow_connections']} slow connections.",
+        ]
+    if payload.get("openpi", {}).get("skipped"):
+        out += ["", f"openpi's server: not run ({payload['openpi']['skipped']})."]
     f = payload["faults"]
     out += [
         "",
