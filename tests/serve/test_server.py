@@ -426,8 +426,10 @@ def test_the_server_survives_running_out_of_file_descriptors():
     finally:
         proc.kill()
         _, err = proc.communicate(timeout=10)
-    # connections past the descriptor budget were refused at accept, and said so
+    # connections past the descriptor budget were refused at accept, and said so; the
+    # descriptors never ran out (asyncio's accept loop recovers from EMFILE only slowly)
     assert "refusing connections" in err and "file-descriptor limit" in err
+    assert "out of system resource" not in err
 
 
 # ---- D8: stale replies --------------------------------------------------------------------

@@ -39,6 +39,7 @@ import hmac
 import http
 import logging
 import math
+import os
 import queue
 import resource
 import secrets
@@ -62,8 +63,19 @@ from vlash.runtime.workers import _run_policy
 log = logging.getLogger(__name__)
 
 TOKENLESS_HOST = "127.0.0.1"
+ACCEPT_BACKLOG = 32
+FD_RESERVE = 64
+"""Descriptors kept free of connections (the model's files, loaders, logs); more than
+ACCEPT_BACKLOG, so a burst of refused connections cannot exhaust them (EMFILE)."""
 MIN_TOKEN_BYTES = 16
 AUTH_CONTEXT = b"vlash-auth-v2"
+
+
+def _open_descriptors() -> int:
+    try:
+        return len(os.listdir("/proc/self/fd"))
+    except OSError:  # not Linux: assume a modest process
+        return 64
 
 
 def needs_token(host: str) -> bool:
@@ -90,7 +102,8 @@ class ServeLimits:
     max_clients: int = 64
     """Open sessions; a full server evicts the idlest session idle for `evict_idle_after_s`."""
     max_connections: int = 256
-    """Every TCP connection, opening or open (capped below the file-descriptor limit)."""
+    """Every TCP connection, opening or open; capped at start to the descriptors left under
+    the soft RLIMIT_NOFILE less FD_RESERVE."""
     max_unauthenticated: int = 64
     max_unauthenticated_per_address: int = 32
     handshake_timeout_s: float = 5.0
@@ -206,7 +219,9 @@ class PolicyServer:
         self.token = token
         self.ssl_context = ssl_context
         soft, _ = resource.getrlimit(resource.RLIMIT_NOFILE)
-        cap = max(8, soft - 64) if soft != resource.RLIM_INFINITY else limits.max_connections
+        cap = limits.max_connections
+        if soft != resource.RLIM_INFINITY:  # what is left once the model and libraries are open
+            cap = max(8, soft - _open_descriptors() - FD_RESERVE)
         self.limits = limits
         self.max_connections = min(limits.max_connections, cap)
         self.wire_limits = wire.Limits(limits.max_message_bytes, limits.max_image_pixels)
@@ -272,6 +287,9 @@ class PolicyServer:
             process_request=self._process_request,
             create_connection=conn,
             server_header="vlash",
+            # asyncio accepts up to `backlog` connections per loop pass before the aborted
+            # ones are closed: kept under the 64 descriptors left free (see max_connections)
+            backlog=ACCEPT_BACKLOG,
         )
         self.port = self._server.sockets[0].getsockname()[1]
         self._watch = asyncio.get_running_loop().create_task(self._watchdog())
