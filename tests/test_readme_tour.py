@@ -21,7 +21,7 @@ ROOT = Path(__file__).resolve().parents[1]
 
 def tour_commands() -> list[str]:
     text = (ROOT / "README.md").read_text()
-    section = text.split("## A tour in ten lines", 1)[1].split("\n## ", 1)[0]
+    section = text.split("## A tour in ten lines", 1)[1].split("\n### ", 1)[0]
     (block,) = re.findall(r"```bash\n(.*?)```", section, flags=re.S)
     return [line for line in block.splitlines() if line.startswith("vlash ")]
 

@@ -72,7 +72,10 @@ def test_hand_typed_tables_of_decimals_are_found_outside_markers_only():
     [
         ("<!-- table:a -->\nx\n", "never closed"),
         ("<!-- /table:a -->\n", "closes no open"),
-        ("<!-- table:a -->\n<!-- table:b -->\n<!-- /table:b -->\n<!-- /table:a -->\n", "opens inside"),
+        (
+            "<!-- table:a -->\n<!-- table:b -->\n<!-- /table:b -->\n<!-- /table:a -->\n",
+            "opens inside",
+        ),
     ],
 )
 def test_broken_markers_are_errors(text, message):

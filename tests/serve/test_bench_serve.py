@@ -21,6 +21,11 @@ def test_malformed_messages_all_get_error_replies_and_the_server_serves_on(tmp_p
         assert (sent, replies) == (40, 40)
         load = bench.load_test(srv.port, 2, 2)
         assert load["clients"] == 2 and load["errors"] == 0 and load["p99_ms"] > 0
+        att = bench.attack(srv.port, 0.5, slow=60, hold_s=1.0)
+        assert att["good_client_errors"] == 0 and att["good_client_p99_ratio"] is not None
+        assert min(att["good_client_requests"]) > 0
+        # past the 32 that may be opening from one address, refused at accept
+        assert att["slow_cut_by_server"] >= 60 - 32
     finally:
         srv.stop()
 

@@ -534,3 +534,31 @@ def test_late_and_duplicate_replies_are_discarded():
         finally:
             remote.close()
             fake.shutdown()
+
+
+def test_a_sigstopped_server_s_late_reply_is_discarded_then_it_serves_fresh_ones(tmp_path):
+    """`vlash serve` in its own process, stopped (SIGSTOP) for 1.5 s with a request in
+    flight: the reply it sends on SIGCONT is past max_age_s and is never handed over as a chunk."""
+    import os
+    import signal
+
+    from vlash.bench import serve as bench
+
+    srv = bench.ServerProc(bench.build_checkpoint(tmp_path / "ckpt"), 0.0)
+    remote = RemoteWorker(f"127.0.0.1:{srv.port}", max_age_s=0.5)
+    try:
+        request = bench.obs_for(remote.metadata, 0)
+        remote.submit(InferenceRequest(0, 0, request))
+        assert wait(remote, 0, 30).chunk is not None  # warm: the first call loads lazily
+        os.kill(srv.proc.pid, signal.SIGSTOP)
+        remote.submit(InferenceRequest(1, 0, request))
+        time.sleep(1.5)
+        os.kill(srv.proc.pid, signal.SIGCONT)
+        late = wait(remote, 1, 30)
+        assert late.chunk is None and "stale reply discarded" in (late.error or "")
+        assert remote.stale_discarded == 1
+        remote.submit(InferenceRequest(2, 0, request))
+        assert wait(remote, 2, 30).chunk is not None
+    finally:
+        remote.close()
+        srv.stop()

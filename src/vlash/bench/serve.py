@@ -586,7 +586,7 @@ def load_test(port: int, clients: int, requests: int) -> dict[str, Any]:
     def client(i: int) -> None:
         try:
             w = RemoteWorker(f"127.0.0.1:{port}", reconnect_timeout_s=1)
-        except OSError:
+        except Exception:  # refused: every request of this client counts as an error
             with lock:
                 errors[0] += requests
             return
@@ -615,55 +615,78 @@ def load_test(port: int, clients: int, requests: int) -> dict[str, Any]:
     return {"clients": clients, "p99_ms": 1e3 * (_pct(rtts, 99) or 0), "errors": errors[0]}
 
 
-def attack(port: int, requests: int, slow: int = 200) -> dict[str, Any]:
-    """A well-behaved client's round trip p99 alone, then while `slow` connections are held
-    open by peers that send one byte a second (slowloris: an HTTP upgrade never finished);
-    how many of those the server cut, and how soon."""
+def _round_trips(worker: Any, seconds: float, seed: int) -> tuple[list[float], int]:
+    """Requests back to back on `worker` for `seconds`: (round trips, errors)."""
+    from vlash.runtime.interfaces import InferenceRequest
+
+    rtts: list[float] = []
+    errors, k = 0, 0
+    deadline = time.perf_counter() + seconds
+    while time.perf_counter() < deadline:
+        worker.submit(InferenceRequest(k, k, obs_for(worker.metadata, seed + k)))
+        res, until = None, time.perf_counter() + 30
+        while res is None and time.perf_counter() < until:
+            got = worker.poll(0)
+            res = got[0] if got else None
+            time.sleep(0.0005)
+        if res is None or res.error is not None:
+            errors += 1
+        else:
+            rtts.append(res.stages["round_trip"])
+        k += 1
+    return rtts, errors
+
+
+def attack(port: int, seconds: float, slow: int = 200, hold_s: float = 7.0) -> dict[str, Any]:
+    """A robot's client, connected before the attack, measured alone, then while `slow`
+    peers open connections and send one byte a second (slowloris: an HTTP upgrade never
+    finished), for longer than the server's 5 s handshake deadline; how many of the slow
+    connections the server cut or refused."""
     import socket
 
-    alone = load_test(port, 1, requests)
+    from vlash.runtime.remote import RemoteWorker
+
+    good = RemoteWorker(f"127.0.0.1:{port}", reconnect_timeout_s=5)
     stop = threading.Event()
     socks: list[socket.socket] = []
-    cut: list[float] = []
-    lock = threading.Lock()
-    t0 = time.monotonic()
-
-    def drip() -> None:
-        while not stop.wait(1.0):
-            for s in list(socks):
-                try:
-                    s.send(b"X")
-                except OSError:
-                    with lock:
-                        socks.remove(s)
-                        cut.append(time.monotonic() - t0)
-                    s.close()
-
-    for _ in range(slow):
-        try:
-            s = socket.create_connection(("127.0.0.1", port), timeout=2)
-            s.send(b"GET / HTTP/1.1\r\nHost: x\r\n")
-            socks.append(s)
-        except OSError:
-            cut.append(time.monotonic() - t0)  # refused at once
-    dripper = threading.Thread(target=drip, daemon=True)
-    dripper.start()
+    cut = [0]
     try:
-        loaded = load_test(port, 1, requests)
+        alone, err_alone = _round_trips(good, seconds, 0)
+
+        def drip() -> None:
+            while not stop.wait(1.0):
+                for s in list(socks):
+                    try:
+                        s.send(b"X")
+                    except OSError:
+                        socks.remove(s)
+                        cut[0] += 1
+                        s.close()
+
+        for _ in range(slow):
+            try:
+                s = socket.create_connection(("127.0.0.1", port), timeout=2)
+                s.send(b"GET / HTTP/1.1\r\nHost: x\r\n")
+                socks.append(s)
+            except OSError:
+                cut[0] += 1  # refused at once
+        dripper = threading.Thread(target=drip, daemon=True)
+        dripper.start()
+        loaded, err_loaded = _round_trips(good, max(seconds, hold_s), 10_000)
     finally:
         stop.set()
-        dripper.join(5)
         for s in socks:
             s.close()
-    ratio = loaded["p99_ms"] / alone["p99_ms"] if alone["p99_ms"] > 0 else None
+        good.close()
+    p_alone, p_loaded = _pct(alone, 99) or 0.0, _pct(loaded, 99) or 0.0
     return {
         "slow_connections": slow,
-        "good_client_p99_ms_alone": alone["p99_ms"],
-        "good_client_p99_ms_under_attack": loaded["p99_ms"],
-        "good_client_p99_ratio": ratio,
-        "good_client_errors": alone["errors"] + loaded["errors"],
-        "slow_cut_by_server": len(cut),
-        "slow_cut_within_s_max": max(cut) if cut else None,
+        "good_client_requests": [len(alone), len(loaded)],
+        "good_client_p99_ms_alone": 1e3 * p_alone,
+        "good_client_p99_ms_under_attack": 1e3 * p_loaded,
+        "good_client_p99_ratio": p_loaded / p_alone if p_alone > 0 and loaded else None,
+        "good_client_errors": err_alone + err_loaded,
+        "slow_cut_by_server": cut[0],
     }
 
 
@@ -804,7 +827,7 @@ def targets(out: dict[str, Any]) -> dict[str, Any]:
     }
 
 
-STACK_COLORS = {"vlash": "tab:blue", "lerobot": "tab:orange"}
+STACK_COLORS = {"vlash": "tab:blue", "lerobot": "tab:orange", "openpi": "tab:green"}
 
 
 def plot(payload: dict[str, Any], path: str | Path) -> Path:
@@ -815,15 +838,24 @@ def plot(payload: dict[str, Any], path: str | Path) -> Path:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    by_camera = payload.get("by_camera") or {
-        payload["vlash"].get("camera", "?"): {
-            "vlash": payload["vlash"],
-            "lerobot": payload["lerobot"],
-        }
+    by_camera = {
+        c: dict(r)
+        for c, r in (
+            payload.get("by_camera")
+            or {
+                payload["vlash"].get("camera", "?"): {
+                    "vlash": payload["vlash"],
+                    "lerobot": payload["lerobot"],
+                }
+            }
+        ).items()
     }
+    openpi = payload.get("openpi") or {}
+    if openpi.get("camera") in by_camera and "skipped" not in openpi:
+        by_camera[openpi["camera"]]["openpi"] = openpi
     cameras = list(by_camera)
     stacks = [s for s in STACK_COLORS if any(s in by_camera[c] for c in cameras)]
-    names = {"vlash": "vlash", "lerobot": "LeRobot"}
+    names = {"vlash": "vlash serve", "lerobot": "LeRobot gRPC", "openpi": "openpi's server"}
     fig, axes = plt.subplots(1, 3, figsize=(12.5, 3.8))
     width = 0.8 / max(len(stacks), 1)
     x = np.arange(len(cameras))
@@ -847,13 +879,12 @@ def plot(payload: dict[str, Any], path: str | Path) -> Path:
             p50, p99 = value(cam, stack, "overhead_p50_ms"), value(cam, stack, "overhead_p99_ms")
             if p99 is not None:
                 axes[0].bar(xi, p99, width, color=color, alpha=0.35)
-                label(axes[0], xi, p99, f"p99 {p99:.1f}")
             if p50 is not None:
                 axes[0].bar(
                     xi, p50, width * 0.6, color=color, label=name if cam == cameras[0] else None
                 )
-                axes[0].annotate(f"p50\n{p50:.1f}", (xi, p50), ha="center", va="bottom",
-                                 fontsize=7, xytext=(0, 1), textcoords="offset points")  # fmt: skip
+            if p50 is not None and p99 is not None:  # one label: the bars may be close
+                label(axes[0], xi, p99, f"{p50:.1f}\n/{p99:.1f}")
             frac = value(cam, stack, "ticks_executed_frac")
             if frac is not None:
                 axes[1].bar(
@@ -865,7 +896,7 @@ def plot(payload: dict[str, Any], path: str | Path) -> Path:
                 axes[2].bar(xi, jit, width, color=color, label=name if cam == cameras[0] else None)
                 label(axes[2], xi, jit, f"{jit:.1f}")
     titles = (
-        "overhead per request (ms):\nobs->action minus the server's policy call",
+        "overhead per request, p50 / p99 (ms):\nobs->action minus the server's policy call",
         "ticks executed (%)",
         "control-loop jitter p99 (ms)",
     )
@@ -881,10 +912,10 @@ def plot(payload: dict[str, Any], path: str | Path) -> Path:
         low = float(np.floor(max(0.0, 100 * min(fracs) - 3)))
         axes[1].set_ylim(low, 100.6)
         axes[1].set_title(f"ticks executed (%; the axis starts at {low:.0f} %)", fontsize=9)
-    axes[0].legend(fontsize=8, loc="upper left")
+    axes[0].legend(fontsize=7, loc="upper center", bbox_to_anchor=(0.5, -0.1), ncol=3)
     cfg = payload.get("config", {})
     fig.suptitle(
-        f"vlash serve vs LeRobot's PolicyServer on loopback, {cfg.get('fps', FPS):g} Hz, "
+        f"Remote inference on loopback (same model, same arm), {cfg.get('fps', FPS):g} Hz, "
         f"chunk {cfg.get('chunk_size', CHUNK)}, {cfg.get('duration_s', 0):g} s per side",
         fontsize=11,
     )
@@ -932,7 +963,7 @@ def main(argv: list[str] | None = None) -> int:
     srv = ServerProc(Path(main_run["checkpoint"]), pad, env=env)
     try:
         out["load"] = [load_test(srv.port, c, 3 if a.quick else 10) for c in (1, 4, 16)]
-        out["attack"] = attack(srv.port, 20 if a.quick else 60)
+        out["attack"] = attack(srv.port, 3.0 if a.quick else 8.0)
         sent, replies = malformed_messages(srv.port, 1000)
         crashes = 0 if srv.alive() else 1
     finally:

@@ -84,22 +84,33 @@ def side_by_side(payload: dict[str, Any]) -> str:
         + (f"{ratio:.2f}x LeRobot's" if ratio is not None else "LeRobot's not measured")
         + f" (targets, not measurements: <= {TARGET_OVERHEAD_MS:g} ms, "
         f"{verdict[t['overhead_p50_le_5ms_224']]}; <= {TARGET_RATIO:g}x LeRobot's in the same "
-        f"run, {verdict[t['overhead_le_half_lerobot_same_run']]}; 100 % of ticks executed, "
-        f"{verdict[t['ticks_executed_100pct']]})."
+        f"run, {verdict[t['overhead_le_half_lerobot_same_run']]}; "
+        + (
+            f">= 99.9 % of ticks executed after the first chunk, "
+            f"{verdict[t['ticks_executed_999']]} ({100 * v['ticks_executed_frac']:.1f} %); "
+            f"jitter p99 <= LeRobot's in the same run, "
+            f"{verdict[t['jitter_p99_le_lerobot_same_run']]})."
+            if "ticks_executed_999" in t
+            else f"100 % of ticks executed, {verdict[t['ticks_executed_100pct']]})."
+        )
     )
     out += ["", _row(["clients on one server", "obs->action p99", "errors"]), "|---|---|---|"]
     for r in payload["load"]:
         out.append(_row([str(r["clients"]), f"{r['p99_ms']:.0f} ms", str(r["errors"])]))
     a = payload.get("attack")
     if a:
-        ratio = a["good_client_p99_ratio"]
+        ratio = a.get("good_client_p99_ratio")
+        got = (
+            f"{a['good_client_p99_ms_under_attack']:.0f} ms under attack ({ratio:.2f}x"
+            if ratio is not None
+            else "no request completed under attack (x"
+        )
         out += [
             "",
             f"Attack: {a['slow_connections']} slow connections held open (one byte a second, an "
-            f"HTTP upgrade never finished): a well-behaved client's round trip p99 "
-            f"{a['good_client_p99_ms_alone']:.0f} ms alone, {a['good_client_p99_ms_under_attack']:.0f} ms "
-            f"under attack ({ratio:.2f}x; target, not a measurement: <= 2x, "
-            f"{verdict[t.get('attack_good_client_p99_le_2x', False)]}), "
+            f"HTTP upgrade never finished): a connected client's round trip p99 "
+            f"{a['good_client_p99_ms_alone']:.0f} ms alone, {got}; target, not a measurement: "
+            f"<= 2x, {verdict[t.get('attack_good_client_p99_le_2x', False)]}), "
             f"{a['good_client_errors']} errors; the server cut or refused "
             f"{a['slow_cut_by_server']} of the {a['slow_connections']} slow connections.",
         ]
