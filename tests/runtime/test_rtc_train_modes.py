@@ -123,15 +123,14 @@ def _guide() -> RTCGuidance:
 
 def test_wire_carries_the_use_field():
     req = InferenceRequest(4, 9, {features.STATE: np.zeros((1, 1), np.float32)}, _guide())
-    msg = wire.decode_body(b"".join(bytes(p) for p in wire.encode(wire.encode_request(req)))[8:])
-    back = wire.decode_request(msg)
+    back = wire.decode_request(wire.unpackb(wire.packb(wire.encode_request(req))))
     assert back.rtc is not None and back.rtc.use == "prefix"
     np.testing.assert_array_equal(back.rtc.prev_actions, req.rtc.prev_actions)
     legacy = wire.encode_request(req)
-    del legacy["rtc"]["use"]  # a client from before the field: guidance
+    del legacy["vlash"]["rtc"]["use"]  # a client from before the field: guidance
     assert wire.decode_request(legacy).rtc.use == "guidance"
     bad = wire.encode_request(req)
-    bad["rtc"]["use"] = "inpaint"
+    bad["vlash"]["rtc"]["use"] = "inpaint"
     with pytest.raises(wire.ProtocolError):
         wire.decode_request(bad)
 
@@ -168,7 +167,7 @@ def test_remote_worker_passes_the_prefix_and_reports_support():
         "config": {"type": "echo"},
     }
     srv = PolicyServer(PrefixEcho(), meta).start()
-    remote = RemoteWorker("127.0.0.1", srv.port)
+    remote = RemoteWorker(f"127.0.0.1:{srv.port}")
     try:
         assert remote.spec.supports_prefix
         g = _guide()

@@ -151,6 +151,7 @@ def _connect(
             close_timeout=1,
             ssl=ssl_context if url.startswith("wss://") else None,
             proxy=None,
+            legacy=True,  # a connection that outlives this call (no `with` block)
         )
     except InvalidStatus as e:
         body = e.response.body.decode("utf-8", "replace").strip() if e.response.body else ""

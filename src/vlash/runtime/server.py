@@ -377,6 +377,14 @@ class PolicyServer:
                 http.HTTPStatus.TOO_MANY_REQUESTS,
                 "too many failed authentications from this address; try again later\n",
             )
+        version = request.headers.get("X-Vlash-Protocol")
+        if version is not None and version != str(wire.PROTOCOL_VERSION):
+            self.stats.refused_connections += 1
+            return connection.respond(
+                http.HTTPStatus.BAD_REQUEST,
+                f"vlash protocol {version!r}: this server speaks {wire.PROTOCOL_VERSION} (update "
+                "vlash on one side)\n",
+            )
         if self.token is None:
             conn.vlash_auth = "none"
             return None
