@@ -13,6 +13,7 @@ import numpy as np
 import pytest
 
 from tests.deploy.helpers import TASK, assert_held_and_disconnected, run_cli, tiny_small_vla
+from vlash.core.action_space import ActionSpace
 from vlash.deploy import run as deploy_run
 from vlash.deploy.features import FeatureMismatchError
 from vlash.deploy.loading import PolicyFactory
@@ -299,3 +300,27 @@ def test_a_head_trained_for_another_mode_is_refused_before_the_robot_connects(
     assert rc == 2 and report == {}
     assert "trained for --mode=naive, not --mode=vlash" in capsys.readouterr().err
     assert robot is None or (not robot.is_connected and not robot.sent)
+
+
+class FarTargets:
+    """Absolute joint targets 1 rad past the measured state: the arm (speed-limited) is
+    still moving toward them when the run ends."""
+
+    horizon = 8
+    action_space = ActionSpace.absolute(2)
+    supports_rtc = False
+
+    def infer(self, obs, rtc=None):
+        state = np.asarray(obs["observation.state"], np.float32)
+        return np.repeat(state[:, None, :] + 1.0, self.horizon, axis=1)
+
+
+def test_the_exit_hold_is_the_measured_state_not_the_last_command(ckpt, tmp_path, monkeypatch):
+    from vlash.runtime.workers import ThreadWorker
+
+    monkeypatch.setattr(deploy_run, "make_worker", lambda cfg, factory: ThreadWorker(FarTargets()))
+    rc, report, robot = run_cli(ckpt, tmp_path, "--mode=naive")
+    assert rc == 0 and report["status"] == "completed"
+    # the last command was 1 rad away: repeating it would keep the arm moving
+    assert robot.sent[-2] != robot.last_joints
+    assert_held_and_disconnected(robot)  # the hold: where the arm was last measured
