@@ -228,3 +228,36 @@ def test_a_user_metric_and_the_return_are_reported_beside_success(tmp_path, caps
     assert all(isinstance(r["metric"], float) for r in rows)
     assert ", metric " in capsys.readouterr().out
     assert "metric" in (out / "eval.csv").read_text().splitlines()[0]
+
+
+def test_several_checkpoints_in_one_run_on_the_same_env_seeds(tmp_path, capsys):
+    import shutil
+
+    tiny_flow_checkpoint(tmp_path / "one", SPACE, state_dim=4, env_dim=3)
+    shutil.copytree(tmp_path / "one", tmp_path / "two")  # the same weights, another name
+    out = tmp_path / "eval"
+    base = [
+        "eval",
+        "--env",
+        "tests.fixtures.scaled_reach:make",
+        "--env-kwargs",
+        '{"max_steps": 20}',
+    ]
+    rest = ["--modes", "naive", "vlash", "--delays", "0", "1", "--n", "3", "--out", str(out)]
+    policies = ["--policy", f"a={tmp_path / 'one'}", str(tmp_path / "two")]
+    assert cli.main([*base, *policies, *rest]) == 0
+    data = json.loads((out / "eval.json").read_text())
+    rows = [r for r in data["results"] if r["task"] != "mean"]
+    assert {r["method"] for r in rows} == {"naive@a", "vlash@a", "naive@two", "vlash@two"}
+    assert set(data["checkpoints"]) == {"a", "two"}
+    # the same weights on the same env seeds: the same outcome, point by point
+    by = {(r["method"], r["delay"]): (r["success_rate"], r["mean_return"]) for r in rows}
+    for m in ("naive", "vlash"):
+        for d in (0, 1):
+            assert by[(f"{m}@a", d)] == by[(f"{m}@two", d)]
+    assert "vlash@two" in capsys.readouterr().out
+    with pytest.raises(SystemExit):  # two checkpoints with one name
+        gym_eval.main(
+            [*base[1:], "--policy", f"x={tmp_path / 'one'}", f"x={tmp_path / 'two'}", *rest]
+        )
+    assert "two checkpoints named 'x'" in capsys.readouterr().err

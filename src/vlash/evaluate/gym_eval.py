@@ -27,6 +27,7 @@ import argparse
 import contextlib
 import csv
 import importlib
+import itertools
 import json
 import sys
 import time
@@ -220,6 +221,19 @@ def lerobot_grammar_help() -> str:
     )
 
 
+def checkpoint_names(specs: list[str]) -> dict[str, str]:
+    """``DIR`` or ``NAME=DIR`` per checkpoint -> {name: dir}; names must be unique."""
+    out: dict[str, str] = {}
+    for spec in specs:
+        label, sep, path = spec.partition("=")
+        if not sep:
+            label, path = Path(spec.rstrip("/")).name or spec, spec
+        if label in out:
+            raise ValueError(f"two checkpoints named {label!r}: name them, NAME=DIR")
+        out[label] = path
+    return out
+
+
 def main(argv: list[str] | None = None) -> int:
     argv = list(sys.argv[1:] if argv is None else argv)
     asks_help = bool({"-h", "--help"} & set(argv))
@@ -238,7 +252,12 @@ def main(argv: list[str] | None = None) -> int:
         help="modules to import first (env registration)",
     )
     p.add_argument(
-        "--policy", required=True, help="a vlash checkpoint (output, step or pretrained_model dir)"
+        "--policy",
+        required=True,
+        nargs="+",
+        help="vlash checkpoints (output, step or pretrained_model dirs), each as DIR or "
+        "NAME=DIR; with several, every method runs on each, on the same env seeds, and its "
+        "rows are labelled METHOD@NAME (NAME: the dir's name by default)",
     )
     p.add_argument(
         "--methods",
@@ -313,10 +332,18 @@ def main(argv: list[str] | None = None) -> int:
                     f"{head.meta.mode}"
                 )
         make_env = env_factory(cfg.env, json.loads(cfg.env_kwargs), cfg.imports)
-        policy, meta = pretrained.load(cfg.policy)
+        named = checkpoint_names(cfg.policy)
+        if len(named) > 1 and head is not None:
+            raise ValueError("--corrector goes with one --policy (a head is trained on one base)")
+        loaded = {label: pretrained.load(path) for label, path in named.items()}
         modes = {_methods.METHODS[n].mode for n in cfg.methods}
-        if modes & {"rtc"} and not policy.supports_rtc:
-            raise ValueError(f"{cfg.policy} does not support rtc (guided sampling)")
+        for label, (policy, _) in loaded.items():
+            if modes & {"rtc"} and not policy.supports_rtc:
+                raise ValueError(f"{named[label]} does not support rtc (guided sampling)")
+        horizons = {m.horizon for _, m in loaded.values()}
+        if len(horizons) > 1:
+            raise ValueError(f"the checkpoints have different chunk sizes {sorted(horizons)}")
+        meta = next(iter(loaded.values()))[1]
         grid = points(cfg.methods, cfg.delays, cfg.horizons, cfg.horizon_delay, meta.horizon)
         success_fn = resolve_callable(cfg.success) if cfg.success else None
         metric_fn = resolve_callable(cfg.metric) if cfg.metric else None
@@ -337,14 +364,20 @@ def main(argv: list[str] | None = None) -> int:
     name = cfg.env
     start = time.perf_counter()
     results = []
-    methods = list(dict.fromkeys(m for m, _, _ in grid))
-    for method, d, k in grid:
+    several = len(loaded) > 1
+    methods = [
+        f"{m}@{label}" if several else m
+        for label in loaded
+        for m in dict.fromkeys(m for m, _, _ in grid)
+    ]
+    for (label, (policy, ckpt_meta)), (method, d, k) in itertools.product(loaded.items(), grid):
         m = _methods.METHODS[method]
         mode = m.mode
+        shown = f"{method}@{label}" if several else method
         r = evaluate_point(
             make_env,
             policy,
-            meta,
+            ckpt_meta,
             mode,
             d,
             k,
@@ -355,11 +388,12 @@ def main(argv: list[str] | None = None) -> int:
             task=name,
             estimator=estimator,
             corrector=head if m.corrector else None,
-            method=method,
+            method=shown,
         )
+        r["checkpoint"] = label
         results.append(r)
         print(
-            f"{method:6s} Δ={d} K={k}: success {r['success_rate']:.2f} ± {r['ci95']:.2f}, "
+            f"{shown:6s} Δ={d} K={k}: success {r['success_rate']:.2f} ± {r['ci95']:.2f}, "
             f"return {r['mean_return']:.3g}"
             + ("" if r["metric"] is None else f", metric {r['metric']:.4g}")
             + (f"  [{r['rollforward_warning']}]" if r["rollforward_warning"] else "")
@@ -398,6 +432,9 @@ def main(argv: list[str] | None = None) -> int:
     payload = {
         "config": {**vars(cfg), "max_steps": max_steps, "H": meta.horizon},
         "checkpoint": meta.to_dict(),
+        "checkpoints": {
+            label: {"path": named[label], **m.to_dict()} for label, (_, m) in loaded.items()
+        },
         "machine": machine(),
         "throughput": {
             "wall_s": wall,
