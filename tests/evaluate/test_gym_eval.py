@@ -261,3 +261,66 @@ def test_several_checkpoints_in_one_run_on_the_same_env_seeds(tmp_path, capsys):
             [*base[1:], "--policy", f"x={tmp_path / 'one'}", f"x={tmp_path / 'two'}", *rest]
         )
     assert "two checkpoints named 'x'" in capsys.readouterr().err
+
+
+def test_an_action_space_override_changes_the_roll_forward_not_the_chunks(tmp_path):
+    """The fixture checkpoint trained unit-less (`ActionSpace.delta(4)`, the sum of raw
+    actions: 100x off): `--action-space` gives it the env's scale for this run, and the
+    roll-forward monitor's error falls from over 10 to below 1e-5."""
+    from vlash.policies.respaced import WithActionSpace, override
+
+    wrong = ActionSpace.delta(4)
+    fields = ("kinds", "state_source", "scale", "low", "high", "hold")
+    fixed = override(wrong, {f: list(getattr(SPACE, f)) for f in fields})
+    assert fixed == SPACE
+    expert = ScriptedExpert()
+    expert.action_space = wrong
+    meta = pretrained.PolicyMeta("scripted", expert.horizon, fixed)
+    r = gym_eval.evaluate_point(
+        make,
+        WithActionSpace(expert, fixed),
+        meta,
+        "vlash",
+        3,
+        3,
+        n=6,
+        seed=0,
+        max_steps=60,
+        robot_kw={},
+        task="reach",
+    )
+    assert r["rollforward_warning"] is None and r["rollforward_rel_error_max"] < 1e-5
+    with pytest.raises(ValueError, match="unknown field"):
+        override(wrong, {"scales": [1.0]})
+    with pytest.raises(ValueError, match="entries"):
+        override(wrong, {"scale": [1.0]})
+
+
+def test_the_action_space_flag_reaches_the_checkpoint(tmp_path, capsys):
+    tiny_flow_checkpoint(tmp_path / "ckpt", ActionSpace.delta(4), state_dim=4, env_dim=3)
+    out = tmp_path / "eval"
+    argv = [
+        "eval",
+        "--env",
+        "tests.fixtures.scaled_reach:make",
+        "--env-kwargs",
+        '{"max_steps": 20}',
+        "--policy",
+        str(tmp_path / "ckpt"),
+        "--modes",
+        "vlash",
+        "--delays",
+        "2",
+        "--n",
+        "2",
+        "--out",
+        str(out),
+        "--action-space",
+        json.dumps({"scale": list(SPACE.scale)}),
+    ]
+    assert cli.main(argv) == 0
+    data = json.loads((out / "eval.json").read_text())
+    assert data["checkpoints"]["ckpt"]["action_space"]["scale"] == list(SPACE.scale)
+    with pytest.raises(SystemExit):
+        gym_eval.main([*argv[1:-2], "--action-space", '{"scale": [1]}'])
+    assert "entries" in capsys.readouterr().err

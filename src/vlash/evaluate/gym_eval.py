@@ -124,7 +124,7 @@ def run_point(
     from vlash.runtime.engine import Engine, EngineConfig
     from vlash.runtime.workers import SimulatedDelayWorker
 
-    if hasattr(policy, "generator"):
+    if getattr(policy, "generator", None) is not None:
         policy.generator.manual_seed(seed + 1)
     offsets = meta.trained_offsets if mode == "vlash" and meta.max_offset > 0 else None
     engine = Engine(
@@ -221,6 +221,16 @@ def lerobot_grammar_help() -> str:
     )
 
 
+def _respaced(policy: Any, meta: Any, changes: dict[str, Any]) -> tuple[Any, Any]:
+    """The policy and its metadata under the overridden action space."""
+    import dataclasses
+
+    from vlash.policies.respaced import WithActionSpace, override
+
+    space = override(meta.action_space, changes)
+    return WithActionSpace(policy, space), dataclasses.replace(meta, action_space=space)
+
+
 def checkpoint_names(specs: list[str]) -> dict[str, str]:
     """``DIR`` or ``NAME=DIR`` per checkpoint -> {name: dir}; names must be unique."""
     out: dict[str, str] = {}
@@ -258,6 +268,14 @@ def main(argv: list[str] | None = None) -> int:
         help="vlash checkpoints (output, step or pretrained_model dirs), each as DIR or "
         "NAME=DIR; with several, every method runs on each, on the same env seeds, and its "
         "rows are labelled METHOD@NAME (NAME: the dir's name by default)",
+    )
+    p.add_argument(
+        "--action-space",
+        default=None,
+        metavar="JSON",
+        help="replace fields of the checkpoint's action space for this run, e.g. "
+        '\'{"scale": [0.01, 0.01, 0.01, 1.0], "hold": [null, null, null, -1.0]}\' '
+        "(fields: kinds, state_source, scale, low, high, hold, gain)",
     )
     p.add_argument(
         "--methods",
@@ -336,6 +354,14 @@ def main(argv: list[str] | None = None) -> int:
         if len(named) > 1 and head is not None:
             raise ValueError("--corrector goes with one --policy (a head is trained on one base)")
         loaded = {label: pretrained.load(path) for label, path in named.items()}
+        if cfg.action_space:
+            changes = json.loads(cfg.action_space)
+            if not isinstance(changes, dict):
+                raise ValueError("--action-space must be a JSON object of ActionSpace fields")
+            loaded = {
+                label: _respaced(policy, ckpt_meta, changes)
+                for label, (policy, ckpt_meta) in loaded.items()
+            }
         modes = {_methods.METHODS[n].mode for n in cfg.methods}
         for label, (policy, _) in loaded.items():
             if modes & {"rtc"} and not policy.supports_rtc:
