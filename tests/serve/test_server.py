@@ -291,8 +291,7 @@ def test_a_slow_opener_and_a_slow_message_are_cut_at_their_deadlines():
         s = socket.create_connection(("127.0.0.1", srv.port), timeout=10)
         t0 = time.monotonic()
         s.sendall(b"GET / HTTP/1.1\r\n")  # and never the rest
-        assert s.recv(1 << 16) in (b"",) or True
-        while s.recv(1 << 16):
+        while s.recv(1 << 16):  # until the server closes it (recv raises on a timeout)
             pass
         assert time.monotonic() - t0 < 5  # the 1 s deadline, not a per-read timeout
         conn = ws(srv)

@@ -199,18 +199,18 @@ def openpi_serve_main(argv: list[str]) -> int:
     from vlash.policies import serving
     from vlash.policies.padded import PaddedLatency
     from vlash.runtime.interfaces import ChunkPolicy
-    from vlash.runtime.server import PolicyServer
+    from vlash.runtime.server import input_keys
 
     torch.set_num_threads(1)
     policy: ChunkPolicy
     policy, meta = serving.load(a.ckpt, num_threads=1)
     if a.model_ms > 0:
         policy = PaddedLatency(policy, a.model_ms / 1e3)
-    to_vlash = PolicyServer(policy, meta)._map_openpi  # openpi names -> the model's, batched
+    keys = input_keys(meta)  # openpi names -> the model's, batched, as vlash serve maps them
 
     class Adapter(base_policy.BasePolicy):
         def infer(self, obs: dict[str, Any]) -> dict[str, Any]:
-            return {"actions": np.asarray(policy.infer(to_vlash(obs)))[0]}
+            return {"actions": np.asarray(policy.infer(wire.from_openpi(obs, {}, keys)))[0]}
 
     server = WebsocketPolicyServer(Adapter(), host="127.0.0.1", port=a.port, metadata={})
     print(f"PORT {a.port}", flush=True)

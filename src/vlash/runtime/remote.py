@@ -96,33 +96,6 @@ def camera_sizes(metadata: Mapping[str, Any]) -> dict[str, tuple[int, int]]:
     return out
 
 
-def default_openpi_key(key: str) -> str:
-    """vlash's (LeRobot's) observation key as openpi's examples name it."""
-    if key == "task":
-        return "prompt"
-    if key.startswith("observation.images."):
-        return "observation/" + key.removeprefix("observation.images.")
-    return key.replace(".", "/", 1) if key.startswith("observation.") else key
-
-
-def to_openpi(observation: Mapping[str, Any], obs_map: Mapping[str, str]) -> dict[str, Any]:
-    """A batch-of-one vlash observation as one unbatched openpi observation."""
-    out: dict[str, Any] = {}
-    for k, v in observation.items():
-        name = obs_map.get(k, default_openpi_key(k))
-        if isinstance(v, np.ndarray):
-            if v.ndim == 0 or v.shape[0] != 1:
-                raise wire.ProtocolError(
-                    f"{k}: an openpi server takes one observation, got batch {v.shape[:1]}"
-                )
-            out[name] = v[0]
-        elif isinstance(v, list | tuple) and len(v) == 1:
-            out[name] = v[0]
-        else:
-            out[name] = v
-    return out
-
-
 def _connect(
     url: str,
     *,
@@ -435,7 +408,7 @@ class RemoteWorker:
                     "RTC needs vlash's extension: a stock openpi server cannot take the guidance "
                     "(serve the policy with vlash serve)"
                 )
-            return wire.packb(to_openpi(req.observation, self.obs_map))
+            return wire.packb(wire.to_openpi(req.observation, self.obs_map))
         obs = resize_images(req.observation, self._sizes) if self._sizes else dict(req.observation)
         if self.jpeg_quality is not None:
             obs = wire.compress_images(obs, self.jpeg_quality)

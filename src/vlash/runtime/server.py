@@ -78,6 +78,11 @@ def _open_descriptors() -> int:
         return 64
 
 
+def input_keys(metadata: Mapping[str, Any]) -> frozenset[str]:
+    """The observation keys the served policy reads (its config's ``input_features``)."""
+    return frozenset((metadata.get("config") or {}).get("input_features") or {})
+
+
 def needs_token(host: str) -> bool:
     """Every bind but 127.0.0.1 needs a token: other loopback addresses (127.0.0.2, ::1,
     "localhost", which may resolve to either) are reachable in ways 127.0.0.1 is not (other
@@ -226,6 +231,7 @@ class PolicyServer:
         self.max_connections = min(limits.max_connections, cap)
         self.wire_limits = wire.Limits(limits.max_message_bytes, limits.max_image_pixels)
         self.obs_map = dict(obs_map or {})
+        self._input_keys = input_keys(self.metadata)
         self.stats = ServerStats()
         self._conns: set[_Connection] = set()
         self._sessions: dict[int, _Session] = {}
@@ -604,31 +610,6 @@ class PolicyServer:
                     c.transport.abort()
 
     # ---- requests -------------------------------------------------------------------------
-    def _map_openpi(self, msg: Mapping[str, Any]) -> dict[str, Any]:
-        cams = set((self.metadata.get("config") or {}).get("input_features") or {})
-        out: dict[str, Any] = {}
-        for k, v in msg.items():
-            name = self.obs_map.get(k)
-            if name is None:
-                if k == "prompt":
-                    name = "task"
-                elif k.startswith("observation/"):
-                    rest = k.removeprefix("observation/").replace("/", ".")
-                    name = (
-                        f"observation.images.{rest}"
-                        if f"observation.images.{rest}" in cams
-                        else f"observation.{rest}"
-                    )
-                else:
-                    name = k
-            if isinstance(v, np.ndarray):
-                out[name] = v[None]
-            elif isinstance(v, str):
-                out[name] = [v]
-            else:
-                out[name] = v
-        return out
-
     def _request(self, msg: Any, session: _Session) -> InferenceRequest:
         if not isinstance(msg, dict):
             raise wire.ProtocolError("a request must be a map")
@@ -640,7 +621,7 @@ class PolicyServer:
                 raise wire.ProtocolError(
                     f"an openpi observation is unbatched: the state must be 1-D, got {list(state.shape)}"
                 )
-            req = InferenceRequest(0, 0, self._map_openpi(msg))
+            req = InferenceRequest(0, 0, wire.from_openpi(msg, self.obs_map, self._input_keys))
         else:
             req = wire.decode_request(msg)
         self._validate(req.observation)

@@ -353,6 +353,65 @@ def decode_request(msg: Any) -> InferenceRequest:
     return InferenceRequest(rid, tick, obs, guide)
 
 
+# ---- openpi's observation names ------------------------------------------------------------
+
+
+def default_openpi_key(key: str) -> str:
+    """vlash's (LeRobot's) observation key as openpi's examples name it."""
+    if key == "task":
+        return "prompt"
+    if key.startswith("observation.images."):
+        return "observation/" + key.removeprefix("observation.images.")
+    return key.replace(".", "/", 1) if key.startswith("observation.") else key
+
+
+def to_openpi(observation: Mapping[str, Any], obs_map: Mapping[str, str]) -> dict[str, Any]:
+    """A batch-of-one vlash observation as one unbatched openpi observation (`obs_map`:
+    vlash key -> openpi key, else `default_openpi_key`)."""
+    out: dict[str, Any] = {}
+    for k, v in observation.items():
+        name = obs_map.get(k, default_openpi_key(k))
+        if isinstance(v, np.ndarray):
+            if v.ndim == 0 or v.shape[0] != 1:
+                raise ProtocolError(
+                    f"{k}: an openpi server takes one observation, got batch {v.shape[:1]}"
+                )
+            out[name] = v[0]
+        elif isinstance(v, list | tuple) and len(v) == 1:
+            out[name] = v[0]
+        else:
+            out[name] = v
+    return out
+
+
+def from_openpi(
+    msg: Mapping[str, Any], obs_map: Mapping[str, str], input_keys: frozenset[str]
+) -> dict[str, Any]:
+    """One unbatched openpi observation as a batch-of-one vlash observation (`obs_map`:
+    openpi key -> vlash key; else ``prompt`` -> ``task``, ``observation/x`` ->
+    ``observation.images.x`` when the policy reads that camera (`input_keys`), else
+    ``observation.x``)."""
+    out: dict[str, Any] = {}
+    for k, v in msg.items():
+        name = obs_map.get(k)
+        if name is None:
+            if k == "prompt":
+                name = "task"
+            elif k.startswith("observation/"):
+                rest = k.removeprefix("observation/").replace("/", ".")
+                camera = f"observation.images.{rest}"
+                name = camera if camera in input_keys else f"observation.{rest}"
+            else:
+                name = k
+        if isinstance(v, np.ndarray):
+            out[name] = v[None]
+        elif isinstance(v, str):
+            out[name] = [v]
+        else:
+            out[name] = v
+    return out
+
+
 # ---- metadata -----------------------------------------------------------------------------
 
 

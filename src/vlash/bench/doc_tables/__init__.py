@@ -52,6 +52,20 @@ class Table:
     render: Callable[..., str]
 
 
+def md_row(cells: list[str]) -> str:
+    return "| " + " | ".join(cells) + " |"
+
+
+def md_header(cells: list[str]) -> list[str]:
+    """A markdown table's header row and its separator."""
+    return [md_row(cells), "|" + "---|" * len(cells)]
+
+
+def md(header: list[str], body: list[list[str]]) -> str:
+    """A whole markdown table."""
+    return "\n".join([*md_header(header), *map(md_row, body)])
+
+
 @cache
 def registry() -> dict[str, Table]:
     out: dict[str, Table] = {}

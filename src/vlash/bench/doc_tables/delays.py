@@ -11,7 +11,7 @@ from __future__ import annotations
 
 from typing import Any
 
-from vlash.bench.doc_tables import Table
+from vlash.bench.doc_tables import Table, md
 from vlash.sim.sweep_report import lookup
 
 # ---------------------------------------------------------------- shared helpers
@@ -43,12 +43,6 @@ def cell(r: dict[str, Any] | None, ci: bool = True) -> str:
 
 def methods_of(payload: dict[str, Any]) -> list[str]:
     return list(payload["config"]["methods"])
-
-
-def md(header: list[str], body: list[list[str]]) -> str:
-    lines = ["| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
-    lines += ["| " + " | ".join(r) + " |" for r in body]
-    return "\n".join(lines)
 
 
 def caption(payload: dict[str, Any]) -> str:

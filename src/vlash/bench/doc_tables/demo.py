@@ -6,18 +6,14 @@ from __future__ import annotations
 import math
 from typing import Any
 
-from vlash.bench.doc_tables import Table
-
-
-def _row(cells: list[str]) -> str:
-    return "| " + " | ".join(cells) + " |"
+from vlash.bench.doc_tables import Table, md_row
 
 
 def demo(payload: dict[str, Any]) -> str:
     """One row per mode, then the set-up the rows were measured under."""
     c = payload["config"]
     out = [
-        _row(
+        md_row(
             [
                 "mode",
                 "success",
@@ -34,7 +30,7 @@ def demo(payload: dict[str, Any]) -> str:
     for r in payload["results"]:
         reaction = r["reaction_ms_mean"]
         out.append(
-            _row(
+            md_row(
                 [
                     r["mode"],
                     f"{r['success']:.3f}",

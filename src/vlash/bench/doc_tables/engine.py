@@ -5,15 +5,11 @@ from __future__ import annotations
 
 from typing import Any
 
-from vlash.bench.doc_tables import Table
+from vlash.bench.doc_tables import Table, md_header, md_row
 
 # not measurements: the shared-observation target at Δmax = 3 (the block-sparse attention's
 # token-count limit, `vlash.bench.finetune`) and the paper's figure on 4x H100
 FINETUNE_TARGET, FINETUNE_PAPER = 3.2, 3.26
-
-
-def _row(cells: list[str]) -> str:
-    return "| " + " | ".join(cells) + " |"
 
 
 def _met(ok: bool) -> str:
@@ -27,9 +23,9 @@ def metrics(payload: dict[str, Any]) -> str:
     tuned = {r["worker"]: r for r in runs if r["tuned"]}
     default = {r["worker"]: r for r in runs if not r["tuned"]}
     cmd = "`vlash bench engine --json docs/results/bench_engine.json`"
-    out = [_row(["metric", "target", "measured", "command"]), "|---|---|---|---|"]
+    out = [md_row(["metric", "target", "measured", "command"]), "|---|---|---|---|"]
     out.append(
-        _row(
+        md_row(
             [
                 "`vlash_overhead_ratio`",
                 f"<= {t['vlash_overhead_ratio']:g}",
@@ -43,7 +39,7 @@ def metrics(payload: dict[str, Any]) -> str:
     )
     p = tuned["process"]
     out.append(
-        _row(
+        md_row(
             [
                 f"`jitter_p99_ms`, process worker, {p['setup']}",
                 f"<= {t['jitter_p99_ms_process']:g}",
@@ -56,7 +52,7 @@ def metrics(payload: dict[str, Any]) -> str:
     if "thread" in tuned:
         r = tuned["thread"]
         out.append(
-            _row(
+            md_row(
                 [
                     f"`jitter_p99_ms`, thread worker, {r['setup']}",
                     "",
@@ -69,7 +65,7 @@ def metrics(payload: dict[str, Any]) -> str:
         workers = [w for w in ("process", "thread") if w in default]
         setups = sorted({default[w]["setup"] for w in workers})
         out.append(
-            _row(
+            md_row(
                 [
                     f"`jitter_p99_ms`, {' / '.join(workers)}, default set-up ({', '.join(setups)})",
                     "",
@@ -89,10 +85,10 @@ def metrics(payload: dict[str, Any]) -> str:
         "overruns",
         "stall ticks",
     ]
-    out += ["", _row(head), "|" + "---|" * len(head)]
+    out += ["", *md_header(head)]
     for r in runs:
         out.append(
-            _row(
+            md_row(
                 [
                     r["worker"],
                     r["setup"],
@@ -130,7 +126,7 @@ def finetune(payload: dict[str, Any]) -> str:
         "speedup (medians)",
         "speedup (CPU time)",
     ]
-    out = [_row(head), "|" + "---|" * len(head)]
+    out = md_header(head)
     for r in payload["rows"]:
         cells = [
             str(r["max_offset"]),
@@ -143,7 +139,7 @@ def finetune(payload: dict[str, Any]) -> str:
         ]
         if r["max_offset"] == c["max_offset"]:
             cells = [f"**{x}**" for x in cells]
-        out.append(_row(cells))
+        out.append(md_row(cells))
     b = c["per_device_batch"]
     out += [
         "",

@@ -6,15 +6,11 @@ from __future__ import annotations
 from typing import Any
 
 from vlash.bench import reaction as _bench
-from vlash.bench.doc_tables import Table
+from vlash.bench.doc_tables import Table, md_header, md_row
 from vlash.report import fmt
 
 NAMES = {"sync": "Sync", "naive": "Naive", "vlash": "**VLASH**", "rtc": "RTC"}
 STAGES = tuple(_bench.STAGE_COLUMNS[1:])  # every stage column but "run"
-
-
-def _row(cells: list[str]) -> str:
-    return "| " + " | ".join(cells) + " |"
 
 
 def _within(r: dict[str, Any]) -> str:
@@ -44,14 +40,14 @@ def headline(payload: dict[str, Any]) -> str:
         "tick formula mean",
         "max within one period of",
     ]
-    out = [_row(head), "|" + "---|" * len(head)]
+    out = md_header(head)
     for mode, r in payload["modes"].items():
         full = payload["by_latency"][f"{r['latency_ms']:g}"][mode]
         name = NAMES.get(mode, mode)
         best = mode == "vlash"
         mx = f"{r['max_reaction_ms']:.1f}"
         out.append(
-            _row(
+            md_row(
                 [
                     name,
                     f"{r['latency_ms']:g}",
@@ -88,12 +84,12 @@ def stages(payload: dict[str, Any]) -> str:
     """p50 / p99 ms of each stage of every run (capture -> first executed action)."""
     present = [(k, h) for k, h in STAGES if any(k in st for st in payload["stages"].values())]
     head = ["run", *(h for _, h in present)]
-    out = [_row(head), "|" + "---|" * len(head)]
+    out = md_header(head)
     for run, st in payload["stages"].items():
         cells = [
             f"{st[k]['p50_ms']:.2f} / {st[k]['p99_ms']:.2f}" if k in st else "-" for k, _ in present
         ]
-        out.append(_row([f"`{run}`", *cells]))
+        out.append(md_row([f"`{run}`", *cells]))
     out += [
         "",
         "p50 / p99 ms. `padding`: the sleep that pads the scripted policy to L; `inference`: the "
@@ -105,11 +101,11 @@ def stages(payload: dict[str, Any]) -> str:
 def runs(payload: dict[str, Any]) -> str:
     """Every run (each latency, and the small VLA at its own), in the bench's own columns
     (`vlash.bench.reaction.COLUMNS`); Δ ticks: each delay seen x its count."""
-    out = [_row([h for _, h in _bench.COLUMNS]), "|" + "---|" * len(_bench.COLUMNS)]
+    out = md_header([h for _, h in _bench.COLUMNS])
     for by_mode in [*payload["by_latency"].values(), payload["tiny_model"]]:
         for r in by_mode.values():
             r = r | {"delay": ", ".join(f"{k}x{v}" for k, v in r["delay_ticks"].items())}
-            out.append(_row([fmt(r.get(k), 1) for k, _ in _bench.COLUMNS]))
+            out.append(md_row([fmt(r.get(k), 1) for k, _ in _bench.COLUMNS]))
     out += [
         "",
         "excluded: events during which the control loop itself stalled for more than two "

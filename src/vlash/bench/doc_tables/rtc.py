@@ -5,13 +5,9 @@ from __future__ import annotations
 
 from typing import Any
 
-from vlash.bench.doc_tables import Table
+from vlash.bench.doc_tables import Table, md_header, md_row
 
 NAMES = {"pi0": "pi0", "pi05": "pi0.5", "smolvla": "SmolVLA"}
-
-
-def _row(cells: list[str]) -> str:
-    return "| " + " | ".join(cells) + " |"
 
 
 def cost(payload: dict[str, Any]) -> str:
@@ -27,7 +23,7 @@ def cost(payload: dict[str, Any]) -> str:
         "exact soft / LeRobot",
         "prefix error Sync / soft / hard / LeRobot",
     ]
-    out = [_row(head), "|" + "---|" * len(head)]
+    out = md_header(head)
     for kind, m in payload["models"].items():
         lat, x, err = m["latency"], m["over_sync_p50"], m["prefix_abs_err"]
 
@@ -35,7 +31,7 @@ def cost(payload: dict[str, Any]) -> str:
             return f"{lat[method]['p50_ms']:.1f} ({x[method]:.2f}x)"
 
         out.append(
-            _row(
+            md_row(
                 [
                     NAMES.get(kind, kind),
                     f"{lat['sync']['p50_ms']:.1f}",

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from typing import Any
 
-from vlash.bench.doc_tables import Table
+from vlash.bench.doc_tables import Table, md_header, md_row
 
 STACKS = {
     "vlash": "vlash serve",
@@ -19,10 +19,6 @@ WIRE = {
 }
 # the targets `vlash.bench.serve.targets` checks: not measurements
 TARGET_OVERHEAD_MS, TARGET_RATIO = 5.0, 0.5
-
-
-def _row(cells: list[str]) -> str:
-    return "| " + " | ".join(cells) + " |"
 
 
 def _ticks(r: dict[str, Any]) -> str:
@@ -46,7 +42,7 @@ def side_by_side(payload: dict[str, Any]) -> str:
         "bytes / obs",
         "requests",
     ]
-    out = [_row(head), "|" + "---|" * len(head)]
+    out = md_header(head)
     for camera, stacks in payload["by_camera"].items():
         openpi = payload.get("openpi") or {}
         if openpi.get("camera") == camera and "skipped" not in openpi:
@@ -61,7 +57,7 @@ def side_by_side(payload: dict[str, Any]) -> str:
                 p50 = f"**{p50}**"
             name = label if r.get("measured_in_this_run", True) else f"{label} (not measured)"
             out.append(
-                _row(
+                md_row(
                     [
                         camera,
                         name,
@@ -94,9 +90,9 @@ def side_by_side(payload: dict[str, Any]) -> str:
             else f"100 % of ticks executed, {verdict[t['ticks_executed_100pct']]})."
         )
     )
-    out += ["", _row(["clients on one server", "obs->action p99", "errors"]), "|---|---|---|"]
+    out += ["", md_row(["clients on one server", "obs->action p99", "errors"]), "|---|---|---|"]
     for r in payload["load"]:
-        out.append(_row([str(r["clients"]), f"{r['p99_ms']:.0f} ms", str(r["errors"])]))
+        out.append(md_row([str(r["clients"]), f"{r['p99_ms']:.0f} ms", str(r["errors"])]))
     a = payload.get("attack")
     if a:
         ratio = a.get("good_client_p99_ratio")

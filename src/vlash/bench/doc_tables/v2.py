@@ -7,8 +7,8 @@ from __future__ import annotations
 
 from typing import Any
 
-from vlash.bench.doc_tables import Table
-from vlash.bench.doc_tables.delays import caption, md, method_table, methods_of, row
+from vlash.bench.doc_tables import Table, md
+from vlash.bench.doc_tables.delays import caption, method_table, methods_of, row
 
 
 def _short(v: float) -> str:
