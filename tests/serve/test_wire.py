@@ -161,3 +161,28 @@ def test_action_space_round_trip_and_strictness():
         wire.action_space_from_json({**wire.action_space_to_json(space), "x": 1})
     with pytest.raises(wire.ProtocolError, match="must be an object"):
         wire.action_space_from_json([1])
+
+
+def test_openpi_observations_map_to_vlash_keys_and_back():
+    state, image = np.zeros(2, np.float32), np.zeros((8, 8, 3), np.uint8)
+    msg = {"observation/state": state, "observation/top": image, "prompt": "pick"}
+    # a policy that names its cameras (LeRobot's input_features)
+    named = wire.from_openpi(msg, {}, frozenset({"observation.state", "observation.images.top"}))
+    assert set(named) == {"observation.state", "observation.images.top", "task"}
+    assert named["observation.images.top"].shape == (1, 8, 8, 3) and named["task"] == ["pick"]
+    # one that does not (vlash's small VLA reads its cameras in key order): an image is one
+    unnamed = wire.from_openpi(msg, {}, frozenset())
+    assert set(unnamed) == {"observation.state", "observation.images.top", "task"}
+    # a named policy's other observation/x stays a plain key; obs_map wins over the defaults
+    other = wire.from_openpi(
+        {"observation/wrist": image}, {}, frozenset({"observation.images.top"})
+    )
+    assert set(other) == {"observation.wrist"}
+    mapped = wire.from_openpi({"img": image}, {"img": "observation.images.top"}, frozenset())
+    assert set(mapped) == {"observation.images.top"}
+    back = wire.to_openpi(named, {})
+    assert (
+        set(back) == set(msg)
+        and back["prompt"] == "pick"
+        and back["observation/top"].shape == (8, 8, 3)
+    )

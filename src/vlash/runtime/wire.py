@@ -389,8 +389,9 @@ def from_openpi(
 ) -> dict[str, Any]:
     """One unbatched openpi observation as a batch-of-one vlash observation (`obs_map`:
     openpi key -> vlash key; else ``prompt`` -> ``task``, ``observation/x`` ->
-    ``observation.images.x`` when the policy reads that camera (`input_keys`), else
-    ``observation.x``)."""
+    ``observation.images.x`` when the policy reads that camera (`input_keys`) or, for a
+    policy that does not name its cameras, when the value is an H x W x 3 uint8 image;
+    else ``observation.x``)."""
     out: dict[str, Any] = {}
     for k, v in msg.items():
         name = obs_map.get(k)
@@ -400,7 +401,10 @@ def from_openpi(
             elif k.startswith("observation/"):
                 rest = k.removeprefix("observation/").replace("/", ".")
                 camera = f"observation.images.{rest}"
-                name = camera if camera in input_keys else f"observation.{rest}"
+                image = isinstance(v, np.ndarray) and v.dtype == np.uint8 and v.ndim == 3
+                named = any(key.startswith("observation.images.") for key in input_keys)
+                is_camera = camera in input_keys or (image and not named)
+                name = camera if is_camera else f"observation.{rest}"
             else:
                 name = k
         if isinstance(v, np.ndarray):
