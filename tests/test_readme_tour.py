@@ -32,7 +32,7 @@ def _free_port() -> int:
         return s.getsockname()[1]
 
 
-def test_readme_tour_runs_as_written(tmp_path, monkeypatch, capsys):
+def test_readme_tour_runs_as_written(tmp_path, monkeypatch, capsys, caplog):
     commands = tour_commands()
     assert [c.split()[1] for c in commands] == ["train", "bench", "run", "serve", "run"]
     (tmp_path / "configs").symlink_to(ROOT / "configs")
@@ -40,6 +40,8 @@ def test_readme_tour_runs_as_written(tmp_path, monkeypatch, capsys):
     train, bench, run, serve, remote = commands
     for command in (train, bench, run):
         assert cli.main(shlex.split(command)[1:]) == 0, command
+    # the sim example's roll-forward is right (the arm's rate limit is in it): no warning
+    assert not [r for r in caplog.records if "roll-forward off" in r.getMessage()]
     sweep = json.loads((tmp_path / "outputs/tour/delays/delays.json").read_text())
     assert {r["method"] for r in sweep["results"]} == {"sync", "naive", "vlash", "rtc"}
     assert VlashSimRobot.last.sent, "vlash run sent no action"

@@ -334,3 +334,19 @@ def test_sigterm_of_the_sweep_leaves_no_worker_running(seeds, tmp_path):
     finally:
         if proc.poll() is None:
             proc.kill()
+
+
+def test_the_fitted_roll_forward_is_the_calibrated_servo():
+    """vlash_fitted / vlash_fitted_no_offsets roll absolute targets forward through the gains
+    `calibrate` fits from expert demos (the servo closes part of the gap per tick); on the
+    kinematic arm the fit is the identity."""
+    from vlash.sim import tasks
+
+    assert {"vlash_fitted", "vlash_fitted_no_offsets"} <= set(delays.SWEEP_METHODS)
+    servo = tasks.make_task("goalie", 1, action_kind="absolute", suite="dynamics")
+    fitted = delays.fitted_space("goalie", "dynamics", "absolute", 0.1, servo.action_space)
+    assert fitted.lags and all(0.1 < g < 0.9 for g in fitted.gain)
+    arm = tasks.make_task("goalie", 1, action_kind="delta")
+    same = delays.fitted_space("goalie", "kinematic", "delta", 0.0, arm.action_space)
+    np.testing.assert_allclose(same.scale, 1.0, atol=1e-6)
+    assert not same.lags

@@ -72,3 +72,28 @@ def test_lagging_absolute_dim_approaches_its_targets():
     assert not ActionSpace.absolute(1, gain=1.0).lags
     with pytest.raises(ValueError, match="gain must be in"):
         ActionSpace.absolute(1, gain=0.0)
+
+
+def test_rate_limited_absolute_dim_matches_the_kinematic_arm():
+    """max_step is the sim arm's speed limit per tick (and LeRobot's max_relative_target):
+    the roll-forward then lands where `step_joints` puts the arm, the last target does not."""
+    from vlash.sim.arm import ArmConfig, step_joints
+
+    cfg, dt = ArmConfig(), 0.05
+    m = cfg.max_joint_velocity * dt
+    rng = np.random.default_rng(0)
+    q0 = rng.uniform(-1, 1, (64, 2))
+    targets = q0[:, None, :] + rng.uniform(-0.6, 0.6, (64, 4, 2))  # many beyond one step
+    q = q0
+    for k in range(4):
+        q = step_joints(cfg, q, targets[:, k], dt)
+    space = ActionSpace.absolute(2, max_step=m)
+    assert space.lags
+    np.testing.assert_allclose(rollforward(q0, targets, space), q, atol=1e-12)
+    assert np.abs(rollforward(q0, targets, ActionSpace.absolute(2)) - q).max() > 0.3
+    both = ActionSpace.absolute(1, gain=0.5, max_step=0.1)  # the gain first, then the clamp
+    np.testing.assert_allclose(rollforward(np.zeros((1, 1)), np.ones((1, 2, 1)), both), [[0.2]])
+    assert not ActionSpace.absolute(1, max_step=float("inf")).lags
+    assert not ActionSpace.delta(1, max_step=0.1).lags  # a delta dim ignores it
+    with pytest.raises(ValueError, match="max_step must be > 0"):
+        ActionSpace.absolute(1, max_step=0.0)

@@ -324,3 +324,14 @@ def test_the_exit_hold_is_the_measured_state_not_the_last_command(ckpt, tmp_path
     # the last command was 1 rad away: repeating it would keep the arm moving
     assert robot.sent[-2] != robot.last_joints
     assert_held_and_disconnected(robot)  # the hold: where the arm was last measured
+
+
+def test_the_sim_arms_rate_limit_makes_the_roll_forward_exact(ckpt, tmp_path):
+    """An untrained policy commands targets the arm cannot reach in one tick: the roll-forward
+    clamps each step by the robot's max_relative_target, so it lands where the arm does (the
+    README's sim example warned 'roll-forward off, dim 1: 9.98' before)."""
+    rc, report, robot = run_cli(ckpt, tmp_path, "--mode=vlash", duration=1.5)
+    m = report["metrics"]
+    assert rc == 0 and m["rollforward_checks"] >= 3
+    assert m["rollforward_rel_error_max"] < 1e-6 and m["rollforward_warning"] is None
+    # (without the limit in the roll-forward: 4.4 here)

@@ -264,3 +264,39 @@ def test_gym_vector_env_is_a_batch():
     assert len(tl.ticks) == 15 and robot.done().all()
     assert tl.state_array().shape[1:] == (3, 2)
     np.testing.assert_allclose(tl.states[-1], [[1.0, -1.0]] * 3, atol=0.11)
+
+
+def test_a_robots_max_relative_target_becomes_the_roll_forwards_rate_limit():
+    from types import SimpleNamespace
+
+    from vlash.runtime.adapters import LeRobotRobot
+
+    keys = ["shoulder_pan.pos", "gripper.pos"]
+    space = ActionSpace(("absolute", "delta"), 2, (0, 1))
+    one = LeRobotRobot.rate_limited(space, SimpleNamespace(max_relative_target=5.0), keys)
+    assert one.max_step == (5.0, float("inf"))  # a delta dim has no goal to clamp
+    per = LeRobotRobot.rate_limited(
+        ActionSpace.absolute(2), SimpleNamespace(max_relative_target={"gripper": 2.0}), keys
+    )
+    assert per.max_step == (float("inf"), 2.0)  # LeRobot names the motor, without ".pos"
+    none = SimpleNamespace(max_relative_target=None)
+    assert LeRobotRobot.rate_limited(space, none, keys) is space
+    own = ActionSpace.absolute(2, max_step=1.0)  # the checkpoint's own limit wins
+    assert LeRobotRobot.rate_limited(own, SimpleNamespace(max_relative_target=5.0), keys) is own
+
+
+def test_vlash_sim_declares_its_arms_speed_limit_and_clamps_below_it():
+    from vlash.sim.config_lerobot_robot import VlashSimRobotConfig
+    from vlash.sim.lerobot_robot import VlashSimRobot
+
+    cfg = VlashSimRobotConfig(fps=20.0)
+    assert cfg.max_relative_target == pytest.approx(3.0 / 20.0)  # max_joint_velocity / fps
+    robot = VlashSimRobot(VlashSimRobotConfig(max_relative_target=0.01))
+    robot.connect()
+    q0 = robot.get_observation()["shoulder.pos"]
+    sent = robot.send_action({"shoulder.pos": q0 + 1.0, "elbow.pos": 0.0})
+    assert sent["shoulder.pos"] == pytest.approx(q0 + 0.01)
+    assert robot.get_observation()["shoulder.pos"] == pytest.approx(q0 + 0.01)
+    robot.disconnect()
+    with pytest.raises(ValueError, match="max_relative_target"):
+        VlashSimRobotConfig(max_relative_target=0.0)

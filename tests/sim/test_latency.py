@@ -41,6 +41,29 @@ def test_spike_is_the_nominal_delay_with_rare_triples():
     assert set(np.unique(_draws("spike", 0, seed=1))) == {0, 2}
 
 
+def test_trace_replays_the_recorded_times_scaled_to_the_nominal_delay(tmp_path, monkeypatch):
+    import json
+
+    times = [50.0] * 30 + [150.0] * 2  # median 50: Δ, and two slow requests of 3Δ
+    path = tmp_path / "trace.json"
+    path.write_text(json.dumps({"round_trips_ms": times}))
+    read = latency.trace_times.__wrapped__  # the uncached reader
+    monkeypatch.setattr(latency, "trace_times", lambda: read(path))
+    d = _draws("trace", 4, seed=0, n=320, cap=64)
+    assert set(np.unique(d)) == {4, 12} and (d == 12).sum() == 20  # 10 passes of the trace
+    assert _draws("trace", 4, seed=0, cap=6).max() == 6  # clipped
+    path.write_text(json.dumps({"round_trips_ms": [1.0] * 3}))
+    with pytest.raises(ValueError, match="at least 16"):
+        read(path)
+
+
+def test_the_shipped_trace_is_a_real_recording():
+    times = latency.trace_times()
+    assert len(times) >= 100 and np.median(times) == pytest.approx(1.0)
+    d = _draws("trace", 4, seed=3, cap=64)
+    assert d.min() >= 1 and d.max() > 4  # slower requests than the median exist
+
+
 def test_draws_depend_on_the_point_seed_only():
     np.testing.assert_array_equal(_draws("lognormal", 2, 7), _draws("lognormal", 2, 7))
     assert not np.array_equal(_draws("lognormal", 2, 7), _draws("lognormal", 2, 8))

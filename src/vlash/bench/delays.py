@@ -52,6 +52,7 @@ from __future__ import annotations
 
 import argparse
 import csv
+import functools
 import math
 import time
 from collections.abc import Mapping
@@ -63,6 +64,7 @@ import numpy as np
 
 from vlash.bench.delays_train import (
     ACTION_KINDS,
+    DISTURBANCE,
     OBSERVATIONS,
     SUITES,
     ActionKind,
@@ -372,15 +374,57 @@ def _reseed(policy: Any, seed: int) -> None:
         gen.manual_seed(seed)
 
 
-def _estimator(m: Method, task: Any, seed: int) -> Any:
-    """The roll-forward of a vlash method: None (the engine's analytic default) or a copy of
-    `task` stepped through the pending actions with its own action noise (same level as the
-    task's, `--action-noise`, from another seed)."""
+def _estimator(m: Method, task: Any, seed: int, space: Any = None) -> Any:
+    """The roll-forward of a vlash method: None (the engine's analytic default), the policy's
+    `space` with the units `calibrate` fits from the task's expert demos (`fitted_space`), or
+    a copy of `task` stepped through the pending actions with its own action noise (same
+    level as the task's, `--action-noise`, from another seed)."""
     if m.estimator == "analytic":
         return None
+    if m.estimator == "fitted":
+        from vlash.core.rollforward import ActionRollForward
+
+        return ActionRollForward(
+            fitted_space(task.name, task.suite, task.action_kind, task.action_noise, space)
+        )
     from vlash.sim.rollforward import SimulatorRollForward
 
     return SimulatorRollForward(task, seed=seed + 7919)
+
+
+FIT_EPISODES = 64
+"""Expert demos the fitted roll-forward is calibrated on (seed FIT_SEED, none of the
+evaluated episodes' seeds)."""
+FIT_SEED = 104_729
+
+
+@functools.cache
+def _fitted_units(
+    task_name: str, suite: str, kind: str, noise: float
+) -> tuple[tuple[float, ...], tuple[float, ...]]:
+    from vlash.core.calibrate import calibrate
+    from vlash.sim import demos
+    from vlash.sim import tasks as _tasks
+
+    trajs = demos.expert_trajectories(
+        task_name,
+        FIT_EPISODES,
+        kind,  # type: ignore[arg-type]
+        FIT_SEED,
+        DISTURBANCE,
+        suite=suite,  # type: ignore[arg-type]
+        action_noise=noise,
+    )
+    space = _tasks.make_task(task_name, 1, action_kind=kind, suite=suite).action_space  # type: ignore[arg-type]
+    cal = calibrate([t.state for t in trajs], [t.action for t in trajs], space)
+    return cal.scale, cal.gain
+
+
+def fitted_space(task_name: str, suite: str, kind: str, noise: float, space: Any) -> Any:
+    """`space` (the policy's) with the delta scales and absolute gains `vlash.core.calibrate`
+    fits from FIT_EPISODES expert demos of the task at its suite's action noise."""
+    scale, gain = _fitted_units(task_name, suite, kind, float(noise))
+    return space.with_units(scale=scale, gain=gain)
 
 
 def _task_config(task_name: str, setting: Setting, policy: Any) -> Any:
@@ -446,7 +490,7 @@ def evaluate_point(
         config=_task_config(task_name, setting, policy),
     )
     offsets = meta.trained_offsets if m.rolls_forward and m.variant != "plain" else None
-    estimator = _estimator(m, task, seed)
+    estimator = _estimator(m, task, seed, policy.action_space)
     extra: dict[str, Any] = {} if estimator is None else {"estimator": estimator}
     corrector = policies.corrector(task_name, m, setting)
     if corrector is not None:
@@ -489,6 +533,7 @@ def evaluate_point(
         "training_seed": None if training is None else training.seed,
         "train_steps": None if training is None else training.steps,
         "train_wall_s": None if training is None else training.wall_s,
+        "d_max": trained_d_max(meta),
         "corrector_steps": None if head is None else head["steps"],
         "corrector_train_wall_s": None if head is None else head["wall_s"],
         "checkpoint_id": policies.checkpoint_id(task_name, m.variant, setting),
@@ -507,6 +552,14 @@ def evaluate_point(
         "wall_s": wall,
         "cpu_s": cpu,
     }
+
+
+def trained_d_max(meta: Any) -> int:
+    """The largest delay a checkpoint was trained for: its offsets' bound (VLASH) or its
+    training-time RTC prefix bound, 0 for a plain checkpoint."""
+    offsets = max(meta.trained_offsets) if meta.trained_offsets else 0
+    rtc = meta.rtc_train.max_delay if meta.rtc_train is not None else 0
+    return int(max(offsets, rtc))
 
 
 _WORKER_POLICIES: list[PolicyCache] = []
@@ -660,6 +713,8 @@ STUDY: dict[str, Any] = {
         8: {"max_offset": 4, "delays": [0, 1, 2, 3, 4]},
         # variable latency is measured at H = 8; the longer chunks at a fixed Δ (CPU time)
         16: {"max_offset": 8, "delays": [0, 2, 4, 6, 8], "latency_models": ["fixed"]},
+        # the comparison study's high-delay regime (its d up to 15 / 20): Δ up to 12
+        32: {"max_offset": 12, "delays": [0, 2, 4, 6, 8, 10, 12], "latency_models": ["fixed"]},
     },
 }
 """The comparison's protocol: the dynamics suite (inertia, acceleration limit, state [q, q̇]),

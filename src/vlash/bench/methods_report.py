@@ -17,6 +17,10 @@ import json
 from pathlib import Path
 from typing import Any
 
+STUDY_D_MAX = {8: 4, 16: 8, 32: 12}
+"""chunk size H -> the study's d_max (vlash.bench.delays.STUDY, kept here so rendering a
+JSON needs no torch; a test pins the two equal)."""
+
 AXES = ("suite", "action_kind", "observation", "chunk", "latency_model")
 
 
@@ -27,9 +31,26 @@ def _fmt(r: dict[str, Any] | None, best: float) -> str:
     return f"**{cell}**" if r["success_rate"] >= best - 1e-12 else cell
 
 
+def study_d_max(r: dict[str, Any]) -> int | None:
+    """The d_max a row's checkpoint was trained with: its own record, else (rows written
+    before it was recorded) the study's for the chunk size (plain: 0)."""
+    if r.get("d_max") is not None:
+        return int(r["d_max"])
+    if r.get("checkpoint") == "plain":
+        return 0
+    return STUDY_D_MAX.get(r.get("chunk"))  # type: ignore[arg-type]
+
+
+def _at_study_d_max(r: dict[str, Any]) -> bool:
+    """The row belongs to the main tables: a plain checkpoint, or one trained at its chunk
+    size's study d_max (rows of the d_max sweep have their own table)."""
+    own = STUDY_D_MAX.get(r.get("chunk"))  # type: ignore[arg-type]
+    return own is None or study_d_max(r) in (0, None, own)
+
+
 def tables(payload: dict[str, Any]) -> str:
     """The report as markdown (deterministic: a function of the JSON only)."""
-    rows = [r for r in payload["results"] if r["task"] == "mean"]
+    rows = [r for r in payload["results"] if r["task"] == "mean" and _at_study_d_max(r)]
     methods = list(payload["config"]["methods"])
     out: list[str] = []
     combos = sorted(
@@ -78,11 +99,56 @@ def tables(payload: dict[str, Any]) -> str:
             cells = [_fmt(at(m, d), best[d] if m != "sync" else 2.0) for d in delays]
             out.append(f"| {m} | " + " | ".join(cells) + " |")
         out.append("")
+    sweep = d_max_table(payload)
+    if sweep:
+        out.append(sweep)
+        out.append("")
     budget = _budgets(payload)
     if budget:
         out.append(budget)
         out.append("")
     return "\n".join(out).rstrip() + "\n"
+
+
+def d_max_table(payload: dict[str, Any]) -> str:
+    """Per chunk size with more than one trained d_max: the methods on trained checkpoints
+    (offsets, rtc_train, and their heads) at each d_max, the task mean per Δ."""
+    rows = [
+        r
+        for r in payload["results"]
+        if r["task"] == "mean"
+        and r.get("latency_model") == "fixed"
+        and r.get("checkpoint") not in (None, "plain")
+    ]
+    out = []
+    for chunk in sorted({r["chunk"] for r in rows}):
+        sel = [r for r in rows if r["chunk"] == chunk]
+        levels = sorted({d for r in sel if (d := study_d_max(r)) is not None})
+        if len(levels) < 2:
+            continue
+        delays = sorted({r["delay"] for r in sel})
+        out.append(
+            f"**d_max sweep, H = {chunk}** ({sel[0]['suite']} suite, {sel[0]['action_kind']} "
+            "actions, fixed latency): the same methods on checkpoints trained with offsets / "
+            "training-time RTC prefixes up to d_max; success % ± 95 % CI over seeds × rollouts"
+        )
+        out.append("")
+        out.append("| method | d_max | " + " | ".join(f"Δ={d}" for d in delays) + " |")
+        out.append("|---|---|" + "---|" * len(delays))
+        for m in dict.fromkeys(r["method"] for r in sel):
+            for level in levels:
+                hits = {
+                    r["delay"]: r
+                    for r in sel
+                    if r["method"] == m
+                    and study_d_max(r) == level
+                    and r["horizon"] == max(r["delay"], 1)
+                }
+                if hits:
+                    cells = [_fmt(hits.get(d), 2.0) for d in delays]
+                    out.append(f"| {m} | {level} | " + " | ".join(cells) + " |")
+        out.append("")
+    return "\n".join(out).rstrip()
 
 
 def _budgets(payload: dict[str, Any]) -> str:
@@ -120,6 +186,7 @@ def merge(payloads: list[dict[str, Any]], names: list[str]) -> dict[str, Any]:
     for pl in payloads:
         for r in pl["results"]:
             key = tuple(str(r.get(a)) for a in (*AXES, "task", "method", "delay", "horizon"))
+            key += (str(study_d_max(r)),)
             if key in seen:
                 raise ValueError(f"point {key} is in two inputs")
             seen.add(key)

@@ -33,6 +33,7 @@ from typing import Any
 
 import numpy as np
 
+from vlash.report import machine, write_json
 from vlash.runtime import wire
 from vlash.runtime.lifetime import kill_with_parent
 
@@ -413,6 +414,7 @@ def run_vlash(
         "reconnects": worker.reconnects,
         "stale_actions_executed": int(sum(1 for c in ids if c >= 0 and int(c) not in ok_ids)),
         "late_replies_discarded": worker.late_discarded,
+        "round_trips_ms": [1e3 * float(v) for v in rtt],
     }
     for p in restarted:
         p.stop()
@@ -775,6 +777,39 @@ def side_by_side(
     return {"vlash": v, "lerobot": lr, "model": model, "checkpoint": str(ckpt)}
 
 
+def record_trace(path: Path, duration: float, model_ms: float) -> int:
+    """`--trace`: one vlash remote run; its round trips, in request order, to `path`."""
+    work = Path(tempfile.mkdtemp(prefix="vlash_bench_trace_"))
+    anchor = anchor_usable()
+    if anchor:
+        ckpt, env, pad = build_anchor(work, 224), harness_env(work), 0.0
+    else:
+        ckpt, env, pad = build_checkpoint(work / "ckpt"), None, model_ms
+    srv = ServerProc(ckpt, pad, env=env)
+    try:
+        run = run_vlash(srv.port, duration, image_size=224, anchor=anchor)
+    finally:
+        srv.stop()
+    rtt = run["round_trips_ms"]
+    write_json(
+        path,
+        {
+            "round_trips_ms": rtt,
+            "period_ms": 1e3 / FPS,
+            "model": "the anchor harness's tiny random SmolVLA, one torch thread"
+            if anchor
+            else f"a tiny small_vla padded to {model_ms} ms",
+            "camera": "224x224",
+            "duration_s": duration,
+            "machine": machine(),
+            "host": host_load(),
+        },
+    )
+    q = np.percentile(rtt, [50, 90, 99]) if rtt else [float("nan")] * 3
+    print(f"{len(rtt)} round trips, p50 {q[0]:.1f} / p90 {q[1]:.1f} / p99 {q[2]:.1f} ms -> {path}")
+    return 0
+
+
 def run_openpi(
     ckpt: Path, model_ms: float, env: dict[str, str] | None, duration: float
 ) -> dict[str, Any]:
@@ -938,13 +973,24 @@ def main(argv: list[str] | None = None) -> int:
                     help="redraw JSON's PNG (beside it) from it and run nothing")  # fmt: skip
     ap.add_argument("--model_ms", type=float, default=55.0, help="the small_vla stand-in's pad")
     ap.add_argument("--no_lerobot", action="store_true", help="report LeRobot's anchor results")
+    ap.add_argument(
+        "--trace",
+        metavar="JSON",
+        default=None,
+        help="run only vlash's remote run (224 px, the anchor's SmolVLA where usable) and write "
+        "its per-request observation-to-action times here: a latency trace for `vlash bench "
+        "delays --latency-models trace` (vlash.sim.latency)",
+    )
+    ap.add_argument("--duration", type=float, default=None, help="seconds per run")
     a = ap.parse_args(argv)
+    if a.trace:
+        return record_trace(Path(a.trace), a.duration or 30.0, a.model_ms)
     if a.plot_only:
         print(
             plot(json.loads(Path(a.plot_only).read_text()), Path(a.plot_only).with_suffix(".png"))
         )
         return 0
-    duration = 8.0 if a.quick else 20.0
+    duration = a.duration or (8.0 if a.quick else 20.0)
     sizes = (224,) if a.quick else (224, 64)
     work = Path(tempfile.mkdtemp(prefix="vlash_bench_serve_"))
     out: dict[str, Any] = {"host_start": host_load()}
@@ -1006,8 +1052,6 @@ def main(argv: list[str] | None = None) -> int:
     }
     print(json.dumps(out, indent=2))
     if a.json:
-        from vlash.report import write_json
-
         write_json(a.json, out)
         print(f"wrote {plot(out, Path(a.json).with_suffix('.png'))}")
     return 0

@@ -72,12 +72,17 @@ class ActionSpace:
     """Per action dim: for an absolute dim, the fraction of the gap to its target the state
     closes per step (a position controller that lags: s += gain · (target - s)); 1 (and for
     other kinds, ignored): the target is reached in one step. None: 1 for every dim."""
+    max_step: tuple[float, ...] | None = None
+    """Per action dim: for an absolute dim, the most its state moves toward the target in one
+    step (state units; a rate-limited servo, or LeRobot's ``max_relative_target`` clamping
+    each goal to the present position ± this): s += clip(gain · (target - s), ±max_step).
+    inf (and for other kinds, ignored): no limit. None: no limit on any dim."""
 
     def __post_init__(self) -> None:
         bad = [k for k in self.kinds if k not in _KINDS]
         if bad:
             raise ValueError(f"unknown action kinds {bad}; valid: {list(_KINDS)}")
-        for name in ("scale", "low", "high", "hold", "gain"):
+        for name in ("scale", "low", "high", "hold", "gain", "max_step"):
             value = getattr(self, name)
             if value is not None and len(value) != self.action_dim:
                 raise ValueError(
@@ -85,6 +90,8 @@ class ActionSpace:
                 )
         if self.gain is not None and not all(0 < v <= 1 for v in self.gain):
             raise ValueError(f"gain must be in (0, 1], got {list(self.gain)}")
+        if self.max_step is not None and not all(v > 0 for v in self.max_step):
+            raise ValueError(f"max_step must be > 0 (inf: no limit), got {list(self.max_step)}")
         if self.scale is not None and not all(math.isfinite(v) and v != 0 for v in self.scale):
             raise ValueError(f"scale must be finite and non-zero, got {list(self.scale)}")
         if (
@@ -121,6 +128,7 @@ class ActionSpace:
         high: PerDim | None = None,
         hold: Sequence[float | None] | None = None,
         gain: PerDim | None = None,
+        max_step: PerDim | None = None,
     ) -> ActionSpace:
         """Identity state<->action map (state dim i driven by action dim i); `discrete` and
         `effort` dims override the kind (the state dim of an effort dim is driven by none).
@@ -131,7 +139,7 @@ class ActionSpace:
         )
         source = tuple(i if i < dim and i not in effort else None for i in range(state_dim))
         return cls(kinds=kinds, state_dim=state_dim, state_source=source).with_units(
-            scale=scale, low=low, high=high, hold=hold, gain=gain
+            scale=scale, low=low, high=high, hold=hold, gain=gain, max_step=max_step
         )
 
     def with_units(
@@ -142,11 +150,13 @@ class ActionSpace:
         high: PerDim | None = None,
         hold: Sequence[float | None] | None = None,
         gain: PerDim | None = None,
+        max_step: PerDim | None = None,
     ) -> ActionSpace:
         """This space with the given units replaced (the others kept)."""
         dim = self.action_dim
         changes: dict[str, object] = {}
-        for name, value in (("scale", scale), ("low", low), ("high", high), ("gain", gain)):
+        named = (("scale", scale), ("low", low), ("high", high), ("gain", gain))
+        for name, value in (*named, ("max_step", max_step)):
             if value is not None:
                 changes[name] = _per_dim(name, value, dim)
         if hold is not None:
@@ -168,10 +178,22 @@ class ActionSpace:
 
     @cached_property
     def lags(self) -> bool:
-        """An absolute dim has a gain below 1 (the roll-forward integrates the lag)."""
-        return self.gain is not None and any(
-            g < 1 and k == "absolute" for g, k in zip(self.gain, self.kinds, strict=True)
+        """An absolute dim has a gain below 1 or a finite max_step (the roll-forward then
+        steps toward each target instead of taking the last one)."""
+        gain = self.gain_or_one
+        step = self.max_step_or_inf
+        return any(
+            k == "absolute" and (g < 1 or math.isfinite(m))
+            for g, m, k in zip(gain, step, self.kinds, strict=True)
         )
+
+    @cached_property
+    def gain_or_one(self) -> tuple[float, ...]:
+        return self.gain if self.gain is not None else (1.0,) * self.action_dim
+
+    @cached_property
+    def max_step_or_inf(self) -> tuple[float, ...]:
+        return self.max_step if self.max_step is not None else (math.inf,) * self.action_dim
 
     def applied(self, actions: np.ndarray) -> np.ndarray:
         """What the env applies per action: ``scale · clip(a, low, high)``, in state units.

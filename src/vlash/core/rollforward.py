@@ -5,7 +5,8 @@ current chunk. Those actions are known, so the state at which the new chunk star
 executing is too: for delta dims it is the current state plus the pending deltas, for
 absolute dims it is the last pending command. State dims that no action drives are kept.
 Actions are first put in state units by the action space (``scale · clip(a, low, high)``);
-an absolute dim with a gain below 1 approaches its targets step by step (a lagging controller).
+an absolute dim with a gain below 1 or a max_step approaches its targets step by step (a
+lagging or rate-limited controller).
 
     tick:     t        t+1       ...   t+Δ
     robot:    s_t -a_t-> s_t+1 -a_t+1-> ... s_t+Δ   <- the new chunk starts here
@@ -47,12 +48,14 @@ def rollforward(state: np.ndarray, pending: np.ndarray, space: ActionSpace) -> n
     out[..., d_state] = state[..., d_state] + pending[..., :, d_src].sum(axis=-2)
     out[..., a_state] = pending[..., -1, a_src]
     if space.lags:
-        assert space.gain is not None
-        gain = np.array([space.gain[i] if space.kinds[i] == "absolute" else 1.0 for i in a_src])
-        lag = gain < 1
+        absolute = np.array([space.kinds[i] == "absolute" for i in a_src], dtype=bool)
+        gain = np.where(absolute, np.asarray(space.gain_or_one)[a_src], 1.0)
+        step = np.where(absolute, np.asarray(space.max_step_or_inf)[a_src], np.inf)
+        lag = (gain < 1) | np.isfinite(step)
+        gain, step = gain[lag], step[lag]
         s = state[..., a_state[lag]]
-        for k in range(pending.shape[-2]):  # s += gain (target - s), step by step
-            s = s + gain[lag] * (pending[..., k, a_src[lag]] - s)
+        for k in range(pending.shape[-2]):  # s += clip(gain (target - s), ±max_step)
+            s = s + np.clip(gain * (pending[..., k, a_src[lag]] - s), -step, step)
         out[..., a_state[lag]] = s
     return out
 

@@ -233,6 +233,8 @@ def run(cfg: RunConfig, *, t0: float | None = None) -> RunResult:
     space = source.action_space or LeRobotRobot.default_action_space(
         list(robot_ft.state_names), list(robot_ft.action_names)
     )
+    # the robot clamps each goal near its present position: so does the roll-forward
+    space = LeRobotRobot.rate_limited(space, cfg.robot, list(robot_ft.action_names))
     if remote is not None and remote.openpi:
         remote.use_action_space(space)
     engine_cfg = EngineConfig(

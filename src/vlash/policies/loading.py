@@ -123,6 +123,10 @@ class PolicyFactory:
                     self.device,
                 )
             policy, _ = pretrained.load(src.path, **overrides)
+            if policy.action_space != self.action_space:  # e.g. the robot's rate limit added
+                from vlash.policies.respaced import WithActionSpace
+
+                policy = WithActionSpace(policy, self.action_space)
             return policy
         from vlash.policies import lerobot_adapters as _la
 

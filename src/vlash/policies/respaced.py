@@ -14,7 +14,7 @@ import numpy as np
 from vlash.core.action_space import ActionSpace
 from vlash.runtime.interfaces import ChunkPolicy, Observation, RTCGuidance, StagedChunkPolicy
 
-FIELDS = ("kinds", "state_source", "scale", "low", "high", "hold", "gain")
+FIELDS = ("kinds", "state_source", "scale", "low", "high", "hold", "gain", "max_step")
 
 
 def override(space: ActionSpace, changes: Mapping[str, Any]) -> ActionSpace:

@@ -7,6 +7,7 @@ runtime imports without gymnasium or LeRobot.
 
 from __future__ import annotations
 
+import math
 from collections.abc import Callable, Mapping, Sequence
 from typing import Any
 
@@ -324,6 +325,27 @@ class LeRobotRobot:
             state_dim=len(state_keys),
             state_source=src,
         )
+
+    @staticmethod
+    def rate_limited(space: ActionSpace, robot_config: Any, action_keys: list[str]) -> ActionSpace:
+        """`space` with the robot config's ``max_relative_target`` (LeRobot's arms: a number
+        for every motor, or {motor: limit}) as the max_step of its absolute dims, so the
+        roll-forward clamps each step as the robot does; unchanged when the space sets
+        max_step itself or the robot has no limit."""
+        limit = getattr(robot_config, "max_relative_target", None)
+        if limit is None or space.max_step is not None or len(action_keys) != space.action_dim:
+            return space
+        if isinstance(limit, Mapping):
+            per = [limit.get(k.removesuffix(".pos"), limit.get(k)) for k in action_keys]
+        else:
+            per = [limit] * len(action_keys)
+        steps = tuple(
+            float(v) if v is not None and kind == "absolute" else math.inf
+            for v, kind in zip(per, space.kinds, strict=True)
+        )
+        if all(math.isinf(v) for v in steps):
+            return space
+        return space.with_units(max_step=steps)
 
     @property
     def num_envs(self) -> int:

@@ -17,10 +17,11 @@ from typing import Any, Literal
 from vlash.core.rtc import RTCMask
 from vlash.runtime.modes import RTC_TIMING_MODES, ModeName
 
-Estimator = Literal["analytic", "simulator", "lag"]
+Estimator = Literal["analytic", "simulator", "lag", "fitted"]
 """VLASH's roll-forward: analytic (the action space's rules), simulator (a copy of the task
 stepped through the pending actions), lag (servos that close a fraction of the gap per tick:
-`vlash.bench.manipulation`)."""
+`vlash.bench.manipulation`), fitted (the action space with the gains and scales
+`vlash.core.calibrate` fits from the task's expert demos: `vlash.bench.delays`)."""
 
 
 @dataclass(frozen=True)
@@ -88,6 +89,10 @@ METHODS: dict[str, Method] = {
     "vlash_a2c2": Method("vlash", "offsets", corrector=True),
     "rtc_train_a2c2": Method("rtc_train", "rtc_train", corrector=True),
     "vlash_lag": Method("vlash", "offsets", estimator="lag"),
+    # the calibrated roll-forward a user gets from `vlash calibrate` (a servo's fitted gain on
+    # absolute targets, fitted scales on deltas), on both checkpoints
+    "vlash_fitted": Method("vlash", "offsets", estimator="fitted"),
+    "vlash_fitted_no_offsets": Method("vlash", "plain", estimator="fitted"),
 }
 """name -> method. `vlash_lag` needs a servo-gain model (the manipulation suite only)."""
 

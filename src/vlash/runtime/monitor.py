@@ -44,6 +44,20 @@ class MonitorConfig:
     """Judge over the last N checked chunks."""
     min_checks: int = 3
     """No verdict before this many chunks were checked."""
+    persist: int = 10
+    """A dim above `threshold` but below `loud` is reported when the median of its per-check
+    errors (rms error / rms motion of each chunk) over the window, once it holds at least this
+    many checks, is above `threshold`: an arm accelerating from rest, or one move the servo
+    could not finish, is a few outlying checks (the servo lags its first commands); a missing
+    gain or a flipped sign errs on most of them. 1: the pooled error from `min_checks` on."""
+    loud: float = 10.0
+    """A dim whose pooled error is this far above (units off by an order of magnitude, raw
+    unscaled actions summed: 10-1000) is reported from `min_checks` on, without waiting."""
+    motion_floor: float = 1.0
+    """A window in which the arm barely moves (holding a pose, the servo's noise larger than
+    the motion) is judged against this fraction of the run's rms motion instead of its own:
+    its error is small next to what the arm does (`vlash.bench.monitor`: without it a
+    calibrated servo at Δ = 1 was reported in 14-17 % of sessions). 0: its own motion."""
     strict: bool = False
     """Stop the run (`RollForwardError`) instead of only warning."""
     atol: float = 1e-6
@@ -53,8 +67,10 @@ class MonitorConfig:
     undriven dim is kept by the roll-forward, so its error is its motion by design."""
 
     def __post_init__(self) -> None:
-        if self.threshold <= 0 or self.window < 1 or self.min_checks < 1:
-            raise ValueError("monitor threshold must be > 0, window and min_checks >= 1")
+        if self.threshold <= 0 or self.window < 1 or self.min_checks < 1 or self.persist < 1:
+            raise ValueError("monitor threshold must be > 0, window, min_checks and persist >= 1")
+        if self.loud < self.threshold:
+            raise ValueError(f"monitor loud ({self.loud}) must be >= threshold ({self.threshold})")
 
 
 def judged_dims(space: ActionSpace, dims: tuple[int, ...] | None) -> tuple[int, ...]:
@@ -70,15 +86,40 @@ def judged_dims(space: ActionSpace, dims: tuple[int, ...] | None) -> tuple[int, 
     )
 
 
+def _rms(x: np.ndarray) -> np.ndarray:
+    return np.sqrt(np.mean(x**2, axis=0))
+
+
+def per_check_median(
+    checks: list[RollForwardCheck], atol: float, floor: np.ndarray | float = 0.0
+) -> np.ndarray | None:
+    """Per state dim, the median over `checks` of each check's rms(error) / (max(rms(motion),
+    floor) + atol) over its active envs (None: no check with an active env)."""
+    ratios = [
+        _rms(c.error[c.active]) / (np.maximum(_rms(c.motion[c.active]), floor) + atol)
+        for c in checks
+        if c.active.any()
+    ]
+    return np.median(np.stack(ratios), axis=0) if ratios else None
+
+
 class RollForwardMonitor:
     """Checks each rolled-forward chunk at the tick it was predicted for; writes the checks
     (and the first warning) into `timeline`."""
 
-    def __init__(self, config: MonitorConfig, space: ActionSpace, timeline: Timeline):
+    def __init__(
+        self, config: MonitorConfig, space: ActionSpace, timeline: Timeline, quiet: bool = False
+    ):
+        """quiet: record the warning in the timeline without logging it (replays)."""
         self.config = config
+        self.quiet = quiet
         self.timeline = timeline
         timeline.rollforward_dims = judged_dims(space, config.dims)
         self._due: dict[int, list[tuple[int, int, np.ndarray, np.ndarray]]] = {}
+        self._motion_sq: np.ndarray | None = None
+        """Per dim, the sum of squared motions over every check so far (and their count):
+        the run's typical motion, the `motion_floor`'s scale."""
+        self._motion_n = 0
 
     def expect(
         self,
@@ -99,6 +140,14 @@ class RollForwardMonitor:
     def due(self, tick: int) -> bool:
         """A rolled-forward state predicts the robot's state at `tick`."""
         return tick in self._due
+
+    def replay(self, checks: list[RollForwardCheck]) -> str | None:
+        """Judge recorded checks in order as if they were observed live (e.g. another
+        config on the same run, `vlash.bench.monitor`); returns the warning, None if silent."""
+        for check in checks:
+            self.timeline.rollforward_checks.append(check)
+            self._judge(check.tick)
+        return self.timeline.rollforward_warning
 
     def observe(self, tick: int, state: np.ndarray, active: np.ndarray | None = None) -> None:
         """The state the robot reported at `tick` ([B, S]); `active`: [B] envs still running."""
@@ -126,13 +175,31 @@ class RollForwardMonitor:
 
     def _judge(self, tick: int) -> None:
         cfg = self.config
-        if len(self.timeline.rollforward_checks) < cfg.min_checks:
-            return
-        rel = self.relative_error()
+        everything = self.timeline.rollforward_checks
+        newest = everything[-1] if everything else None
+        if newest is not None and newest.active.any():
+            sq = np.sum(newest.motion[newest.active] ** 2, axis=0)
+            self._motion_sq = sq if self._motion_sq is None else self._motion_sq + sq
+            self._motion_n += int(newest.active.sum())
+        checks = everything[-cfg.window :]
         dims = self.timeline.rollforward_dims
-        if rel is None or not dims:
+        if self._motion_sq is None or not dims or len(everything) < cfg.min_checks:
             return
-        bad = [(j, float(rel[j])) for j in dims if rel[j] > cfg.threshold]
+        floor = cfg.motion_floor * np.sqrt(self._motion_sq / self._motion_n)
+        live = [c for c in checks if c.active.any()]
+        if not live:
+            return
+        err = _rms(np.concatenate([c.error[c.active] for c in live]))
+        motion = _rms(np.concatenate([c.motion[c.active] for c in live]))
+        rel = err / (np.maximum(motion, floor) + cfg.atol)
+        median = per_check_median(live, cfg.atol, floor) if len(live) >= cfg.persist else None
+        bad = [
+            (j, float(rel[j]))
+            for j in dims
+            if rel[j] > cfg.loud
+            or (cfg.persist == 1 and rel[j] > cfg.threshold)
+            or (median is not None and median[j] > cfg.threshold and rel[j] > cfg.threshold)
+        ]
         if not bad:
             return
         worst = ", ".join(f"dim {j}: {v:.2f}" for j, v in bad)
@@ -147,6 +214,7 @@ class RollForwardMonitor:
         )
         if self.timeline.rollforward_warning is None:
             self.timeline.rollforward_warning = msg
-            log.warning(msg)
+            if not self.quiet:
+                log.warning(msg)
         if cfg.strict:
             raise RollForwardError(msg)

@@ -429,7 +429,17 @@ def action_space_from_json(data: Any) -> ActionSpace:
     """Strict: a ProtocolError naming the problem for anything that is not an ActionSpace."""
     if not isinstance(data, dict):
         raise ProtocolError(f"action_space must be an object, got {type(data).__name__}")
-    fields = {"kinds", "state_dim", "state_source", "scale", "low", "high", "hold", "gain"}
+    fields = {
+        "kinds",
+        "state_dim",
+        "state_source",
+        "scale",
+        "low",
+        "high",
+        "hold",
+        "gain",
+        "max_step",
+    }
     unknown = sorted(set(data) - fields)
     if unknown:
         raise ProtocolError(f"action_space: unknown field(s) {unknown}")
@@ -452,6 +462,7 @@ def action_space_from_json(data: Any) -> ActionSpace:
             high=tup("high", True),
             hold=tup("hold", True),
             gain=tup("gain", True),
+            max_step=tup("max_step", True),
         )
     except (KeyError, TypeError, ValueError) as e:
         raise ProtocolError(f"action_space: {e}") from None

@@ -13,6 +13,8 @@ from pathlib import Path
 
 from lerobot.robots.config import RobotConfig
 
+from vlash.sim.arm import ArmConfig
+
 JOINTS: tuple[str, ...] = ("shoulder", "elbow")
 """The simulated arm's joints: features ``shoulder.pos`` and ``elbow.pos``."""
 MOTORS: tuple[str, ...] = tuple(f"{j}.pos" for j in JOINTS)
@@ -38,6 +40,11 @@ class VlashSimRobotConfig(RobotConfig):
     """Fault knob: every N-th observation (from the N-th on) has no camera frame; 0: never."""
     drop_frames_for: int = 1
     """Fault knob: how many consecutive observations miss their frame each time."""
+    max_relative_target: float | None = None
+    """The most a joint moves toward its target in one control period (joint units), as
+    LeRobot arms name it; None: the simulated arm's speed limit (max_joint_velocity / fps).
+    A smaller value clamps each target to the present position ± it, as LeRobot's arms do.
+    `vlash run` rolls absolute targets forward under this limit (ActionSpace.max_step)."""
     action_log: Path | None = None
     """A JSON-lines file that gets every action the robot executes, one line each (appended;
     e.g. to check that ``lerobot-replay`` sent a recording's actions exactly)."""
@@ -48,5 +55,9 @@ class VlashSimRobotConfig(RobotConfig):
             raise ValueError(f"image_size must be in [16, 512], got {self.image_size}")
         if not self.fps > 0:
             raise ValueError(f"fps must be > 0, got {self.fps}")
+        if self.max_relative_target is None:
+            self.max_relative_target = ArmConfig().max_joint_velocity / self.fps
+        elif not self.max_relative_target > 0:
+            raise ValueError(f"max_relative_target must be > 0, got {self.max_relative_target}")
         if self.drop_frames_every < 0 or self.drop_frames_for < 1:
             raise ValueError("drop_frames_every must be >= 0 and drop_frames_for >= 1")

@@ -189,6 +189,10 @@ class VlashSimRobot(Robot):
         if missing:
             raise ValueError(f"action is missing {missing}; expected {self._motors}")
         target = np.array([[float(action[m]) for m in self._motors]])
+        limit = self.config.max_relative_target
+        own = task.config.arm.max_joint_velocity * task.config.dt
+        if limit is not None and limit < own * (1 - 1e-9):  # LeRobot's clamp: near the present
+            target = np.clip(target, task.q - limit, task.q + limit)  # (the arm's own: no-op)
         task.send_action(target)
         sent = {m: float(v) for m, v in zip(self._motors, target[0], strict=True)}
         self.sent.append(sent)

@@ -37,6 +37,7 @@ GROUPS = (
     "v2",
     "manipulation",
     "demo",
+    "monitor",
 )
 _MARK = re.compile(r"^<!-- (/?)table:([A-Za-z0-9_.-]+) -->$", re.M)
 _DECIMAL = re.compile(r"(?<![\w.])\d*\.\d+")
