@@ -710,7 +710,13 @@ STUDY: dict[str, Any] = {
     "quick_n": 16,
     "steps": 2000,
     "chunks": {
-        8: {"max_offset": 4, "delays": [0, 1, 2, 3, 4]},
+        # absolute targets (the paper's SO-101 setting) at H = 8, fixed latency; --quick
+        # covers both action kinds
+        8: {
+            "max_offset": 4,
+            "delays": [0, 1, 2, 3, 4],
+            "quick_action_kinds": ["delta", "absolute"],
+        },
         # variable latency is measured at H = 8; the longer chunks at a fixed Δ (CPU time)
         16: {"max_offset": 8, "delays": [0, 2, 4, 6, 8], "latency_models": ["fixed"]},
         # the comparison study's high-delay regime (its d up to 15 / 20): Δ up to 12
@@ -738,9 +744,10 @@ def study_defaults(cfg: argparse.Namespace, default_delays: list[int]) -> None:
     cfg.tasks = cfg.tasks or list(STUDY["tasks"])
     cfg.methods = cfg.methods or list(STUDY_METHODS)
     cfg.suites = cfg.suites or ["dynamics"]
-    cfg.action_kinds = cfg.action_kinds or ["delta"]
-    cfg.action_noise = cfg.action_noise or ["dynamics=0.1"]
     chunk = STUDY["chunks"][cfg.study]
+    kinds = chunk.get("quick_action_kinds", ["delta"]) if cfg.quick else ["delta"]
+    cfg.action_kinds = cfg.action_kinds or list(kinds)
+    cfg.action_noise = cfg.action_noise or ["dynamics=0.1"]
     cfg.latency_models = cfg.latency_models or list(
         chunk.get("latency_models", STUDY["latency_models"])
     )
@@ -869,8 +876,9 @@ def main(argv: list[str] | None = None) -> int:
         f"{STUDY['tasks']} on the dynamics suite, training seeds {STUDY['seeds']} pooled, "
         f"every method of STUDY_METHODS, latency models {STUDY['latency_models']}, Δ up to "
         f"H's d_max ({ {h: c['delays'] for h, c in STUDY['chunks'].items()} }); with --quick: "
-        f"{STUDY['quick_n']} rollouts per seed and point, every other Δ. Flags given "
-        "explicitly still override it",
+        f"{STUDY['quick_n']} rollouts per seed and point, every other Δ, at H = 8 delta and "
+        "absolute actions (the full study: --action-kinds absolute --latency-models fixed for "
+        "the absolute one). Flags given explicitly still override it",
     )
     p.add_argument("--n", type=int, default=None, help="rollouts per point (default 1024)")
     p.add_argument("--tasks", nargs="*", default=None, help=f"default: {sorted(_tasks.TASKS)}")

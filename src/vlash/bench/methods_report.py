@@ -77,7 +77,12 @@ def tables(payload: dict[str, Any]) -> str:
 
         any_row = sel[0]
         seeds = any_row.get("training_seeds")
-        tasks = payload["config"]["tasks"]
+        per_task = [
+            r["task"]
+            for r in payload["results"]
+            if r["task"] != "mean" and all(r.get(a) == v for a, v in where.items())
+        ]
+        tasks = list(dict.fromkeys(per_task)) or payload["config"]["tasks"]
         out.append(
             f"**{where['suite']} suite, {where['action_kind']} actions, {where['observation']} "
             f"observations, H = {where['chunk']}, latency {where['latency_model']}** — task mean over "
@@ -208,7 +213,12 @@ def merge(payloads: list[dict[str, Any]], names: list[str]) -> dict[str, Any]:
     out.update(
         config=config,
         methods=methods,
-        runs=[{"file": n, "config": pl["config"]} for n, pl in zip(names, payloads, strict=True)],
+        # an input that is itself a merge contributes its own runs
+        runs=[
+            run
+            for n, pl in zip(names, payloads, strict=True)
+            for run in pl.get("runs") or [{"file": n, "config": pl["config"]}]
+        ],
         results=results,
     )
     return out
