@@ -187,18 +187,24 @@ def test_a2c2_sweep_pools_training_seeds_and_records_budgets(seeds, tmp_path, ca
     assert all(r["delay_max"] == 0 for r in var if r["method"] == "sync")  # sync: no latency
 
 
-@pytest.mark.parametrize("chunk, delay", [(8, 2), (16, 8)])
-def test_study_runs_on_the_shipped_checkpoints(chunk, delay, tmp_path):
+@pytest.mark.parametrize(
+    "chunk, delay, kind, task",
+    [(8, 2, "delta", "goalie"), (16, 8, "delta", "goalie"), (8, 2, "absolute", "goalie")]
+    + [(32, 12, "delta", "balance")],  # H = 32 ships balance only (CPU budget)
+)
+def test_study_runs_on_the_shipped_checkpoints(chunk, delay, kind, task, tmp_path):
     """`--study H` on a fresh clone: the shipped three training seeds' checkpoints and heads,
-    pooled, every row carrying the equal budgets and its chunk size."""
+    pooled, every row carrying the equal budgets, its chunk size and its d_max."""
     out = tmp_path / "study.json"
     rc = delays.main(
         [
             "--study",
             str(chunk),
             "--quick",
+            "--action-kinds",
+            kind,
             "--tasks",
-            "goalie",
+            task,
             "--methods",
             "naive",
             "a2c2",
@@ -218,12 +224,13 @@ def test_study_runs_on_the_shipped_checkpoints(chunk, delay, tmp_path):
     )
     assert rc == 0
     data = json.loads(out.read_text())
-    rows = [r for r in data["results"] if r["task"] == "goalie"]
+    rows = [r for r in data["results"] if r["task"] == task]
     assert {r["method"] for r in rows} == {"naive", "a2c2"}
     for r in rows:
-        assert r["suite"] == "dynamics" and r["action_kind"] == "delta"
+        assert r["suite"] == "dynamics" and r["action_kind"] == kind
         assert r["training_seeds"] == list(delays.STUDY["seeds"]) and r["n"] == 6
         assert r["train_steps"] == delays.STUDY["steps"] and r["chunk"] == chunk
+        assert r["d_max"] == 0  # both run on the plain checkpoint
     a2c2_row = next(r for r in rows if r["method"] == "a2c2")
     assert a2c2_row["corrector_steps"] == delays_train.CORRECTOR_STEPS
     assert data["corrector_ms_p50"] > 0
@@ -350,3 +357,20 @@ def test_the_fitted_roll_forward_is_the_calibrated_servo():
     same = delays.fitted_space("goalie", "kinematic", "delta", 0.0, arm.action_space)
     np.testing.assert_allclose(same.scale, 1.0, atol=1e-6)
     assert not same.lags
+
+
+def test_the_quick_study_covers_both_action_kinds_and_the_full_one_delta():
+    import argparse
+
+    def ns(quick: bool) -> argparse.Namespace:
+        return argparse.Namespace(
+            study=8, checkpoints=None, tasks=None, methods=None, suites=None,
+            action_kinds=None, action_noise=None, latency_models=None, n=None,
+            quick=quick, horizons=None, delays=[0, 1, 2, 3, 4],
+        )  # fmt: skip
+
+    quick, full = ns(True), ns(False)
+    delays.study_defaults(quick, [0, 1, 2, 3, 4])
+    delays.study_defaults(full, [0, 1, 2, 3, 4])
+    assert quick.action_kinds == ["delta", "absolute"] and quick.delays == [0, 2, 4]
+    assert full.action_kinds == ["delta"] and set(quick.methods) == set(delays.STUDY_METHODS)
