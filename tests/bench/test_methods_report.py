@@ -94,19 +94,23 @@ def test_the_d_max_sweep_has_its_own_table_and_the_study_d_max_is_the_benchs():
     for r in pl["results"]:
         r["checkpoint"] = "plain"
     sweep = [
-        {**pl["results"][0], "method": "vlash", "checkpoint": "offsets", "delay": d}
+        {**pl["results"][0], "task": "goalie", "method": "vlash", "checkpoint": "offsets"}
+        | {"delay": d}
         | {"horizon": max(d, 1), "success_rate": s, "d_max": dm}
         for dm, d, s in [(4, 0, 0.9), (4, 4, 0.3), (12, 0, 0.6), (12, 4, 0.5)]
     ]
     old = {**sweep[0], "d_max": None, "success_rate": 0.7}  # a row from before d_max was kept
-    pl["results"] += [*sweep, old]
+    means = [{**r, "task": "mean"} for r in (*sweep, old)]  # the main tables read the means
+    for r in (*sweep, old):
+        r["n"] = 256
+    pl["results"] += [*sweep, old, *means]
     pl["config"]["methods"].append("vlash")
     pl["methods"]["vlash"] = {"mode": "vlash"}
     text = methods_report.tables(pl)
     main = text[: text.index("d_max sweep")]
     assert "| vlash | **70.0 ±10.0** | - |" in main  # the study's d_max (8 at H = 16) only
-    assert "| vlash | 4 | 90.0 ±10.0 | 30.0 ±10.0 |" in text
-    assert "| vlash | 8 | 70.0 ±10.0 | - |" in text
-    assert "| vlash | 12 | 60.0 ±10.0 | 50.0 ±10.0 |" in text
+    assert "| goalie | vlash | 4 | 90.0 ±10.0 | 30.0 ±10.0 |" in text
+    assert "| goalie | vlash | 8 | 70.0 ±10.0 | - |" in text
+    assert "| goalie | vlash | 12 | 60.0 ±10.0 | 50.0 ±10.0 |" in text
     merged = methods_report.merge([pl], ["x"])  # sweep rows and old rows are distinct points
     assert len(merged["results"]) == len(pl["results"])

@@ -115,43 +115,102 @@ def tables(payload: dict[str, Any]) -> str:
     return "\n".join(out).rstrip() + "\n"
 
 
-def d_max_table(payload: dict[str, Any]) -> str:
-    """Per chunk size with more than one trained d_max: the methods on trained checkpoints
-    (offsets, rtc_train, and their heads) at each d_max, the task mean per Δ."""
+def per_task_table(
+    payload: dict[str, Any], where: dict[str, Any], methods: list[str] | None = None
+) -> str:
+    """One row per (task, method) of the rows matching `where` (axis -> value), success %
+    ± 95 % CI per Δ: what a task mean hides (e.g. absolute targets, where one task can lose
+    what the other gains)."""
     rows = [
         r
         for r in payload["results"]
-        if r["task"] == "mean"
+        if r["task"] != "mean"
+        and _at_study_d_max(r)
+        and all(r.get(a) == v for a, v in where.items())
+    ]
+    if not rows:
+        return ""
+    names = methods or list(payload["config"]["methods"])
+    delays = sorted({r["delay"] for r in rows if payload["methods"][r["method"]]["mode"] != "sync"})
+    out = ["| task | method | " + " | ".join(f"Δ={d}" for d in delays) + " |"]
+    out.append("|---|---|" + "---|" * len(delays))
+    for task in dict.fromkeys(r["task"] for r in rows):
+        for m in names:
+            sync = payload["methods"][m]["mode"] == "sync"
+            hits = {
+                d: next(
+                    (
+                        r
+                        for r in rows
+                        if r["task"] == task
+                        and r["method"] == m
+                        and r["delay"] == (0 if sync else d)
+                        and r["horizon"] == max(d, 1)
+                    ),
+                    None,
+                )
+                for d in delays
+            }
+            if any(hits.values()):
+                out.append(
+                    f"| {task} | {m} | " + " | ".join(_fmt(hits[d], 2.0) for d in delays) + " |"
+                )
+    return "\n".join(out)
+
+
+def absolute_tasks(payload: dict[str, Any]) -> str:
+    """The absolute-action study per task (docs/benchmarks/methods.md)."""
+    where = {"action_kind": "absolute", "chunk": 8, "latency_model": "fixed"}
+    body = per_task_table(payload, where)
+    return (
+        "Dynamics suite, absolute targets, H = 8, fixed latency, per task; success % ± 95 % "
+        "CI over 3 training seeds × 256 rollouts; K = max(Δ, 1); sync at Δ = 0.\n\n" + body
+    )
+
+
+def d_max_table(payload: dict[str, Any]) -> str:
+    """Per chunk size with more than one trained d_max: each method on trained checkpoints
+    (offsets, rtc_train) at each d_max, per task (a task mean over other tasks at another
+    d_max would not compare), for the tasks and methods measured at two d_max or more."""
+    rows = [
+        r
+        for r in payload["results"]
+        if r["task"] != "mean"
         and r.get("latency_model") == "fixed"
         and r.get("checkpoint") not in (None, "plain")
     ]
     out = []
     for chunk in sorted({r["chunk"] for r in rows}):
         sel = [r for r in rows if r["chunk"] == chunk]
-        levels = sorted({d for r in sel if (d := study_d_max(r)) is not None})
-        if len(levels) < 2:
+        levels: dict[tuple[str, str], set[int]] = {}
+        for r in sel:
+            d = study_d_max(r)
+            if d is not None:
+                levels.setdefault((r["task"], r["method"]), set()).add(d)
+        swept = {k: v for k, v in levels.items() if len(v) >= 2}
+        if not swept:
             continue
         delays = sorted({r["delay"] for r in sel})
         out.append(
             f"**d_max sweep, H = {chunk}** ({sel[0]['suite']} suite, {sel[0]['action_kind']} "
-            "actions, fixed latency): the same methods on checkpoints trained with offsets / "
-            "training-time RTC prefixes up to d_max; success % ± 95 % CI over seeds × rollouts"
+            "actions, fixed latency): the same method on checkpoints trained with offsets / "
+            "training-time RTC prefixes up to d_max, the same steps; success % ± 95 % CI over "
+            "seeds × rollouts"
         )
         out.append("")
-        out.append("| method | d_max | " + " | ".join(f"Δ={d}" for d in delays) + " |")
-        out.append("|---|---|" + "---|" * len(delays))
-        for m in dict.fromkeys(r["method"] for r in sel):
-            for level in levels:
+        out.append("| task | method | d_max | " + " | ".join(f"Δ={d}" for d in delays) + " |")
+        out.append("|---|---|---|" + "---|" * len(delays))
+        for (task, m), lv in sorted(swept.items()):
+            for level in sorted(lv):
                 hits = {
                     r["delay"]: r
                     for r in sel
-                    if r["method"] == m
+                    if (r["task"], r["method"]) == (task, m)
                     and study_d_max(r) == level
                     and r["horizon"] == max(r["delay"], 1)
                 }
-                if hits:
-                    cells = [_fmt(hits.get(d), 2.0) for d in delays]
-                    out.append(f"| {m} | {level} | " + " | ".join(cells) + " |")
+                cells = [_fmt(hits.get(d), 2.0) for d in delays]
+                out.append(f"| {task} | {m} | {level} | " + " | ".join(cells) + " |")
         out.append("")
     return "\n".join(out).rstrip()
 

@@ -33,6 +33,10 @@ STYLES = {
     "a2c2": ("tab:pink", "-"),
     "vlash_a2c2": ("navy", "-"),
     "rtc_train_a2c2": ("darkgreen", "--"),
+    "vlash_fitted": ("tab:gray", "-"),
+    "vlash_fitted_no_offsets": ("tab:gray", ":"),
+    "vlash_simulator_no_offsets": ("tab:green", ":"),
+    "vlash_rtc_train": ("slateblue", "-"),
 }
 AXES = ("suite", "action_kind", "observation", "chunk", "latency_model")
 """Row fields that name an axis combination: task means never mix them."""
@@ -54,6 +58,7 @@ _CARRIED = (
     "training_seeds",
     "train_steps",
     "corrector_steps",
+    "d_max",
 )
 """Fields equal across a mean's tasks (same method and point) that the mean row keeps."""
 

@@ -22,7 +22,12 @@ def _study(payload: dict[str, Any], delay: int) -> dict[str, float]:
     """Task-mean success at `delay` of the H = 8, fixed-latency sweep (sync: Δ = 0, same K)."""
     out = {}
     for r in payload["results"]:
-        if r["task"] != "mean" or r["chunk"] != 8 or r["latency_model"] != "fixed":
+        if (r["task"], r["chunk"], r["latency_model"], r["action_kind"]) != (
+            "mean",
+            8,
+            "fixed",
+            "delta",
+        ):
             continue
         sync = payload["methods"][r["method"]]["mode"] == "sync"
         if r["horizon"] == delay and r["delay"] == (0 if sync else delay):
