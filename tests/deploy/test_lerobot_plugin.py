@@ -145,7 +145,9 @@ def test_lerobot_record_then_replay_sends_the_recorded_actions_exactly(lerobot_r
     work = lerobot_runs["work"]
     assert "Recording episode 1" in lerobot_runs["record"]
     recorded_actions = _episode_actions(work / "ds", 1)
-    assert recorded_actions.shape == (FPS, 2)  # 1 s at 20 fps, both joints
+    # 1 s at 20 fps, both joints; LeRobot's recorder drops a frame whose tick runs late (seen
+    # once in CI, 19 frames, while lerobot-teleoperate shared the two cores)
+    assert FPS - 2 <= len(recorded_actions) <= FPS and recorded_actions.shape[1] == 2
     replayed = np.array(
         [
             [a["shoulder.pos"], a["elbow.pos"]]
