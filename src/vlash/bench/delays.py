@@ -402,11 +402,9 @@ FIT_SEED = 104_729
 def _fitted_units(
     task_name: str, suite: str, kind: str, noise: float
 ) -> tuple[tuple[float, ...], tuple[float, ...]]:
-    from vlash.core.calibrate import calibrate
     from vlash.sim import demos
-    from vlash.sim import tasks as _tasks
 
-    trajs = demos.expert_trajectories(
+    cal = demos.expert_calibration(
         task_name,
         FIT_EPISODES,
         kind,  # type: ignore[arg-type]
@@ -415,8 +413,6 @@ def _fitted_units(
         suite=suite,  # type: ignore[arg-type]
         action_noise=noise,
     )
-    space = _tasks.make_task(task_name, 1, action_kind=kind, suite=suite).action_space  # type: ignore[arg-type]
-    cal = calibrate([t.state for t in trajs], [t.action for t in trajs], space)
     return cal.scale, cal.gain
 
 

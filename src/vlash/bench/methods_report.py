@@ -31,6 +31,20 @@ def _fmt(r: dict[str, Any] | None, best: float) -> str:
     return f"**{cell}**" if r["success_rate"] >= best - 1e-12 else cell
 
 
+def _at(rows: list[dict[str, Any]], method: str, d: int, sync: bool) -> dict[str, Any] | None:
+    """The row of `method` in the column Δ = d (K = max(d, 1); sync: measured at Δ = 0)."""
+    return next(
+        (
+            r
+            for r in rows
+            if r["method"] == method
+            and r["delay"] == (0 if sync else d)
+            and r["horizon"] == max(d, 1)
+        ),
+        None,
+    )
+
+
 def study_d_max(r: dict[str, Any]) -> int | None:
     """The d_max a row's checkpoint was trained with: its own record, else (rows written
     before it was recorded) the study's for the chunk size (plain: 0)."""
@@ -65,15 +79,7 @@ def tables(payload: dict[str, Any]) -> str:
         )
 
         def at(m: str, d: int, sel: list[dict] = sel) -> dict | None:
-            sync = payload["methods"][m]["mode"] == "sync"
-            hits = [
-                r
-                for r in sel
-                if r["method"] == m
-                and r["delay"] == (0 if sync else d)
-                and r["horizon"] == max(d, 1)
-            ]
-            return hits[0] if hits else None
+            return _at(sel, m, d, payload["methods"][m]["mode"] == "sync")
 
         any_row = sel[0]
         seeds = any_row.get("training_seeds")
@@ -135,22 +141,10 @@ def per_task_table(
     out = ["| task | method | " + " | ".join(f"Δ={d}" for d in delays) + " |"]
     out.append("|---|---|" + "---|" * len(delays))
     for task in dict.fromkeys(r["task"] for r in rows):
+        of_task = [r for r in rows if r["task"] == task]
         for m in names:
             sync = payload["methods"][m]["mode"] == "sync"
-            hits = {
-                d: next(
-                    (
-                        r
-                        for r in rows
-                        if r["task"] == task
-                        and r["method"] == m
-                        and r["delay"] == (0 if sync else d)
-                        and r["horizon"] == max(d, 1)
-                    ),
-                    None,
-                )
-                for d in delays
-            }
+            hits = {d: _at(of_task, m, d, sync) for d in delays}
             if any(hits.values()):
                 out.append(
                     f"| {task} | {m} | " + " | ".join(_fmt(hits[d], 2.0) for d in delays) + " |"
@@ -202,14 +196,8 @@ def d_max_table(payload: dict[str, Any]) -> str:
         out.append("|---|---|---|" + "---|" * len(delays))
         for (task, m), lv in sorted(swept.items()):
             for level in sorted(lv):
-                hits = {
-                    r["delay"]: r
-                    for r in sel
-                    if (r["task"], r["method"]) == (task, m)
-                    and study_d_max(r) == level
-                    and r["horizon"] == max(r["delay"], 1)
-                }
-                cells = [_fmt(hits.get(d), 2.0) for d in delays]
+                of = [r for r in sel if r["task"] == task and study_d_max(r) == level]
+                cells = [_fmt(_at(of, m, d, sync=False), 2.0) for d in delays]
                 out.append(f"| {task} | {m} | {level} | " + " | ".join(cells) + " |")
         out.append("")
     return "\n".join(out).rstrip()

@@ -64,13 +64,12 @@ def correct_space(task_name: str, suite: str, kind: str, seed: int) -> ActionSpa
     """The space a user would run with: the task's own (kinematic), calibrated on the
     expert's demos (dynamics)."""
     from vlash.bench.delays_train import DISTURBANCE
-    from vlash.core.calibrate import calibrate
     from vlash.sim import demos, tasks
 
     space = tasks.make_task(task_name, 1, action_kind=kind, suite=suite).action_space  # type: ignore[arg-type]
     if suite == "kinematic":
         return space
-    trajs = demos.expert_trajectories(
+    return demos.expert_calibration(
         task_name,
         32,
         kind,  # type: ignore[arg-type]
@@ -78,8 +77,7 @@ def correct_space(task_name: str, suite: str, kind: str, seed: int) -> ActionSpa
         DISTURBANCE,
         suite=suite,  # type: ignore[arg-type]
         action_noise=ACTION_NOISE[suite],
-    )
-    return calibrate([t.state for t in trajs], [t.action for t in trajs], space).fitted
+    ).fitted
 
 
 def wrong_space(space: ActionSpace, factor: float) -> ActionSpace:

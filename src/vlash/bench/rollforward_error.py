@@ -22,7 +22,6 @@ from typing import Any
 
 import numpy as np
 
-from vlash.core.calibrate import calibrate
 from vlash.report import machine, table, write_json
 
 
@@ -36,9 +35,9 @@ def measure(
     seed: int = 0,
 ) -> dict[str, Any]:
     from vlash.bench.delays_train import DISTURBANCE
-    from vlash.sim import demos, tasks
+    from vlash.sim import demos
 
-    trajs = demos.expert_trajectories(
+    cal = demos.expert_calibration(
         task,
         episodes,
         action_kind,  # type: ignore[arg-type]
@@ -46,14 +45,13 @@ def measure(
         DISTURBANCE,
         suite=suite,  # type: ignore[arg-type]
         action_noise=action_noise,
+        delays=tuple(delays),
     )
-    space = tasks.make_task(task, 1, action_kind=action_kind, suite=suite).action_space  # type: ignore[arg-type]
-    cal = calibrate([t.state for t in trajs], [t.action for t in trajs], space, delays)
     return {
         "task": task,
         "gain": list(cal.gain),
         "errors": {str(d): cal.errors[d] for d in delays},
-        "episodes": len(trajs),
+        "episodes": episodes,
     }
 
 

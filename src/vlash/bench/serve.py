@@ -740,17 +740,24 @@ def host_load() -> dict[str, Any]:
     return {"uptime": up, "loadavg": list(os.getloadavg()), "nproc": os.cpu_count()}
 
 
+def served_model(
+    workdir: Path, size: int, model_ms: float
+) -> tuple[bool, Path, dict[str, str] | None, float]:
+    """What the vlash side serves: (anchor usable, checkpoint, server env, pad ms): the
+    anchor harness's SmolVLA at `size` px when its venv is usable, else a tiny small_vla
+    padded to `model_ms`."""
+    if anchor_usable():
+        return True, build_anchor(workdir, size), harness_env(workdir), 0.0
+    return False, build_checkpoint(workdir / "ckpt"), None, model_ms
+
+
 def side_by_side(
     work: Path, size: int, duration: float, *, lerobot: bool, model_ms: float
 ) -> dict[str, Any]:
     """vlash then LeRobot on the same checkpoint, camera and arm (one after the other, so
     they do not compete for the two cores)."""
-    anchor = anchor_usable()
     wd = work / f"img{size}"
-    if anchor:
-        ckpt, env, pad = build_anchor(wd, size), harness_env(wd), 0.0
-    else:
-        ckpt, env, pad = build_checkpoint(wd / "ckpt"), None, model_ms
+    anchor, ckpt, env, pad = served_model(wd, size, model_ms)
     srv = ServerProc(ckpt, pad, env=env)
     try:
         load_before = host_load()
@@ -780,11 +787,7 @@ def side_by_side(
 def record_trace(path: Path, duration: float, model_ms: float) -> int:
     """`--trace`: one vlash remote run; its round trips, in request order, to `path`."""
     work = Path(tempfile.mkdtemp(prefix="vlash_bench_trace_"))
-    anchor = anchor_usable()
-    if anchor:
-        ckpt, env, pad = build_anchor(work, 224), harness_env(work), 0.0
-    else:
-        ckpt, env, pad = build_checkpoint(work / "ckpt"), None, model_ms
+    anchor, ckpt, env, pad = served_model(work, 224, model_ms)
     srv = ServerProc(ckpt, pad, env=env)
     try:
         run = run_vlash(srv.port, duration, image_size=224, anchor=anchor)

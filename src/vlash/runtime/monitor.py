@@ -86,20 +86,12 @@ def judged_dims(space: ActionSpace, dims: tuple[int, ...] | None) -> tuple[int, 
     )
 
 
-def _rms(x: np.ndarray) -> np.ndarray:
-    return np.sqrt(np.mean(x**2, axis=0))
-
-
 def per_check_median(
     checks: list[RollForwardCheck], atol: float, floor: np.ndarray | float = 0.0
 ) -> np.ndarray | None:
-    """Per state dim, the median over `checks` of each check's rms(error) / (max(rms(motion),
-    floor) + atol) over its active envs (None: no check with an active env)."""
-    ratios = [
-        _rms(c.error[c.active]) / (np.maximum(_rms(c.motion[c.active]), floor) + atol)
-        for c in checks
-        if c.active.any()
-    ]
+    """Per state dim, the median over `checks` of each one's relative error
+    (`rollforward_relative_error` of that check alone; None: no check with an active env)."""
+    ratios = [r for c in checks if (r := rollforward_relative_error([c], atol, floor)) is not None]
     return np.median(np.stack(ratios), axis=0) if ratios else None
 
 
@@ -168,11 +160,6 @@ class RollForwardMonitor:
             )
         self._judge(tick)
 
-    def relative_error(self) -> np.ndarray | None:
-        """Per state dim over the last `window` checks (see the module docstring)."""
-        checks = self.timeline.rollforward_checks[-self.config.window :]
-        return rollforward_relative_error(checks, self.config.atol)
-
     def _judge(self, tick: int) -> None:
         cfg = self.config
         everything = self.timeline.rollforward_checks
@@ -187,11 +174,9 @@ class RollForwardMonitor:
             return
         floor = cfg.motion_floor * np.sqrt(self._motion_sq / self._motion_n)
         live = [c for c in checks if c.active.any()]
-        if not live:
+        rel = rollforward_relative_error(live, cfg.atol, floor)
+        if rel is None:
             return
-        err = _rms(np.concatenate([c.error[c.active] for c in live]))
-        motion = _rms(np.concatenate([c.motion[c.active] for c in live]))
-        rel = err / (np.maximum(motion, floor) + cfg.atol)
         median = per_check_median(live, cfg.atol, floor) if len(live) >= cfg.persist else None
         bad = [
             (j, float(rel[j]))

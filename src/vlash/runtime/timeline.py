@@ -94,16 +94,19 @@ class RollForwardCheck:
 
 
 def rollforward_relative_error(
-    checks: list[RollForwardCheck], atol: float = 1e-6
+    checks: list[RollForwardCheck], atol: float = 1e-6, floor: np.ndarray | float = 0.0
 ) -> np.ndarray | None:
-    """Per state dim, rms(error) / (rms(motion) + atol) over `checks` and their active envs:
-    0 is a perfect roll-forward, 1 is as wrong as not rolling forward at all. None: no checks."""
+    """Per state dim, rms(error) / (max(rms(motion), floor) + atol) over `checks` and their
+    active envs: 0 is a perfect roll-forward, 1 is as wrong as not rolling forward at all.
+    None: no check with an active env. `floor`: the least motion a dim is judged against
+    (the monitor's `motion_floor`)."""
     errs = [c.error[c.active] for c in checks if c.active.any()]
     if not errs:
         return None
     err = np.concatenate(errs)
     motion = np.concatenate([c.motion[c.active] for c in checks if c.active.any()])
-    return np.sqrt(np.mean(err**2, axis=0)) / (np.sqrt(np.mean(motion**2, axis=0)) + atol)
+    rms_motion = np.sqrt(np.mean(motion**2, axis=0))
+    return np.sqrt(np.mean(err**2, axis=0)) / (np.maximum(rms_motion, floor) + atol)
 
 
 @dataclass

@@ -22,7 +22,7 @@ import dataclasses
 import json
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, Literal
+from typing import TYPE_CHECKING, Any, Literal
 
 import numpy as np
 
@@ -31,6 +31,9 @@ from vlash.data.offsets import Trajectory
 from vlash.sim import image_obs as _image_obs
 from vlash.sim import tasks as _tasks
 from vlash.sim.tasks.base import IMAGE_KEY, ActionKind, Suite
+
+if TYPE_CHECKING:
+    from vlash.core.calibrate import Calibration
 
 JOINT_NAMES = ["shoulder", "elbow"]
 VELOCITY_NAMES = ["shoulder_velocity", "elbow_velocity"]
@@ -155,6 +158,34 @@ def expert_trajectories(
         if batch > (20 if observation == "symbolic" else 80):
             raise RuntimeError(f"{task_name}: the expert succeeds too rarely to collect demos")
     return out
+
+
+def expert_calibration(
+    task_name: str,
+    num_episodes: int,
+    action_kind: ActionKind,
+    seed: int,
+    disturbance: float,
+    *,
+    suite: Suite = "kinematic",
+    action_noise: float = 0.0,
+    delays: tuple[int, ...] = (1, 2, 4),
+) -> Calibration:
+    """`vlash.core.calibrate` of the task's own action space on `num_episodes` expert demos
+    (`expert_trajectories`): the units a user's `vlash calibrate` would fit for this arm."""
+    from vlash.core.calibrate import calibrate
+
+    trajs = expert_trajectories(
+        task_name,
+        num_episodes,
+        action_kind,
+        seed,
+        disturbance,
+        suite=suite,
+        action_noise=action_noise,
+    )
+    space = _tasks.make_task(task_name, 1, action_kind=action_kind, suite=suite).action_space
+    return calibrate([t.state for t in trajs], [t.action for t in trajs], space, delays)
 
 
 def write_demos(repo_id: str, root: str | Path, cfg: DemoDatasetConfig = DemoDatasetConfig()):
