@@ -157,7 +157,9 @@ def test_lerobot_record_then_replay_sends_the_recorded_actions_exactly(lerobot_r
     )
     np.testing.assert_array_equal(replayed, recorded_actions)
     # episode 1 continues the script (it is not a copy of episode 0)
-    assert not np.allclose(_episode_actions(work / "ds", 0), recorded_actions)
+    first = _episode_actions(work / "ds", 0)
+    n = min(len(first), len(recorded_actions))  # either episode may have lost a late frame
+    assert not np.allclose(first[:n], recorded_actions[:n])
 
 
 def test_lerobot_train_on_the_recording_then_vlash_run_drives_the_sim_with_it(lerobot_runs):
