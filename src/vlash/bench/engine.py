@@ -9,7 +9,6 @@
 
 from __future__ import annotations
 
-import argparse
 import dataclasses
 import functools
 import statistics
@@ -19,6 +18,7 @@ from typing import Any
 
 import numpy as np
 
+from vlash.cli_args import parse
 from vlash.core import features
 from vlash.core.action_space import ActionSpace
 from vlash.report import machine, table, write_json
@@ -226,23 +226,24 @@ def measure_jitter(
     }
 
 
+@dataclass(frozen=True)
+class EngineBenchConfig:
+    """`vlash bench engine`: VLASH's per-call overhead over Sync and control-loop jitter."""
+
+    json: str | None = None  # write results here
+    fps: float = 50.0  # control rate of the jitter runs
+    inference_ms: float = 20.0  # target duration of one policy call
+    seconds: float = 10.0  # per worker, for jitter
+    repeats: int = 200  # interleaved calls per mode
+    quick: bool = False  # 3 s per worker, 30 repeats
+    no_pin: bool = False  # tuned runs: do not pin control and inference apart
+    no_realtime: bool = False  # tuned runs: do not ask for SCHED_FIFO
+
+
 def main(argv: list[str] | None = None) -> int:
-    ap = argparse.ArgumentParser(prog="vlash bench engine", description=__doc__.split("\n\n")[0])
-    ap.add_argument("--json", default=None, help="write results here")
-    ap.add_argument("--fps", type=float, default=50.0)
-    ap.add_argument("--inference-ms", type=float, default=20.0)
-    ap.add_argument("--seconds", type=float, default=10.0, help="per worker, for jitter")
-    ap.add_argument("--repeats", type=int, default=200, help="interleaved calls per mode")
-    ap.add_argument("--quick", action="store_true", help="3 s per worker, 30 repeats")
-    ap.add_argument(
-        "--no-pin", action="store_true", help="tuned runs: do not pin control and inference apart"
-    )
-    ap.add_argument(
-        "--no-realtime", action="store_true", help="tuned runs: do not ask for SCHED_FIFO"
-    )
-    args = ap.parse_args(argv)
+    args = parse(EngineBenchConfig, argv, prog="vlash bench engine")
     if args.quick:
-        args.seconds, args.repeats = 3.0, 30
+        args = dataclasses.replace(args, seconds=3.0, repeats=30)
 
     import torch
     from tqdm import tqdm

@@ -1,0 +1,137 @@
+"""One command-line grammar for every vlash command: draccus, as LeRobot's CLIs.
+
+Every command's options are one typed frozen dataclass, parsed by `parse`: `--a.b=c` sets a
+(nested) field, `--config_path=FILE.yaml` reads a YAML of the same fields first, and `--help`
+lists every field with its type, default, and valid choices (`Literal` fields by draccus,
+registry-backed ones through `option(..., help=...)`).
+
+The few spellings draccus alone rejects but a shell user types are rewritten before draccus
+sees them, so argparse-era commands keep working: `--flag` for a bool field means
+`--flag=true`; a sequence field takes `--xs=a,b`, `--xs a b` or `--xs=[a,b]` (an empty
+`--xs` is the empty sequence); `--some-name` is `--some_name`; a field declared with
+`option(..., bare=V)` reads a bare `--field` as `--field=V`.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import types
+import typing
+from collections.abc import Sequence
+from typing import Any
+
+_BARE = "vlash_bare"
+
+
+def option(default: Any = dataclasses.MISSING, *, help: str | None = None, bare: Any = None) -> Any:
+    """A dataclass field whose `--help` text is computed (a registry's valid names) and, with
+    `bare`, the value a bare `--field` stands for. Sequence defaults are copied per instance."""
+    metadata: dict[str, Any] = {}
+    if help is not None:
+        metadata["custom_args"] = {"help": help}
+    if bare is not None:
+        metadata[_BARE] = bare
+    if isinstance(default, (list, dict, set)):
+        value = default
+        return dataclasses.field(default_factory=lambda: type(value)(value), metadata=metadata)
+    return dataclasses.field(default=default, metadata=metadata)
+
+
+def _unwrap_optional(tp: Any) -> Any:
+    if typing.get_origin(tp) in (typing.Union, types.UnionType):
+        args = [a for a in typing.get_args(tp) if a is not type(None)]
+        if len(args) == 1:
+            return args[0]
+    return tp
+
+
+def _is_sequence(tp: Any) -> bool:
+    return typing.get_origin(tp) in (tuple, list, Sequence, typing.Sequence) or tp in (
+        tuple,
+        list,
+    )
+
+
+def _lookup(cls: type, dotted: str) -> tuple[Any, dataclasses.Field | None]:
+    """The type and field of `--a.b.c` in `cls`, or (None, None) when it names no field (a
+    choice-registry subclass's own field, say: draccus then decides)."""
+    tp: Any = cls
+    f: dataclasses.Field | None = None
+    for part in dotted.split("."):
+        tp = _unwrap_optional(tp)
+        if not dataclasses.is_dataclass(tp):
+            return None, None
+        hints = typing.get_type_hints(tp)
+        fields = {x.name: x for x in dataclasses.fields(tp)}
+        if part not in fields:
+            return None, None
+        f, tp = fields[part], hints[part]
+    return _unwrap_optional(tp), f
+
+
+def normalize(cls: type, argv: Sequence[str]) -> list[str]:
+    """Rewrite argv into draccus's spelling for `cls` (see the module docstring)."""
+    out: list[str] = []
+    i, argv = 0, list(argv)
+    while i < len(argv):
+        tok = argv[i]
+        i += 1
+        if not tok.startswith("--") or tok in ("--help",):
+            out.append(tok)
+            continue
+        name, eq, value = tok[2:].partition("=")
+        tp, f = _lookup(cls, name)
+        if tp is None and "-" in name:
+            alt = name.replace("-", "_")
+            if _lookup(cls, alt)[0] is not None:
+                name = alt
+                tp, f = _lookup(cls, name)
+        if tp is None:
+            out.append(f"--{name}{eq}{value}")
+            continue
+        if eq:
+            if _is_sequence(tp) and not value.startswith("["):
+                value = "[" + value + "]" if value else "[]"
+            out.append(f"--{name}={value}")
+            continue
+        following = []
+        while i < len(argv) and not argv[i].startswith("--"):
+            following.append(argv[i])
+            i += 1
+        if _is_sequence(tp):
+            joined = ",".join(following)
+            if len(following) == 1 and following[0].startswith("["):
+                joined = following[0][1:-1]
+            out.append(f"--{name}=[{joined}]")
+        elif following:
+            out.append(f"--{name}={following[0]}")
+            out.extend(following[1:])  # draccus reports them as unrecognized
+        elif f is not None and _BARE in f.metadata:
+            out.append(f"--{name}={f.metadata[_BARE]}")
+        elif tp is bool:
+            out.append(f"--{name}=true")
+        else:
+            out.append(f"--{name}")  # draccus says it expects a value
+    return out
+
+
+def parse[T](cls: type[T], argv: Sequence[str] | None, *, prog: str) -> T:
+    """`cls` from `argv` (and `--config_path=FILE.yaml`), draccus's errors and `--help`."""
+    import sys
+
+    import draccus
+    from draccus.utils import DecodingError
+
+    argv = sys.argv[1:] if argv is None else argv
+    try:
+        return draccus.parse(cls, args=normalize(cls, argv), prog=prog)
+    except DecodingError as e:  # a value of the wrong type: argparse's exit, not a traceback
+        raise usage_error(prog, str(e)) from None
+
+
+def usage_error(prog: str, message: str) -> SystemExit:
+    """What argparse's `error` did: the message on stderr, exit status 2 (raise the result)."""
+    import sys
+
+    print(f"usage: {prog} [--help] [--a.b=c ...]\n{prog}: error: {message}", file=sys.stderr)
+    return SystemExit(2)
