@@ -78,3 +78,19 @@ def test_config_path_then_overrides(tmp_path):
     path.write_text("n: 7\ntasks: [e]\ninner:\n  rate: 3.0\n")
     cfg = parse(Config, [f"--config_path={path}", "--inner.rate=4"], prog="t")
     assert (cfg.n, cfg.tasks, cfg.inner.rate) == (7, ("e",), 4.0)
+
+
+@dataclass(frozen=True)
+class Files:
+    dst: str = ""
+    inputs: tuple[str, ...] = ()
+    check: bool = False
+
+
+def test_positional_tokens_fill_named_fields():
+    cfg = parse(
+        Files, ["out", "a.json", "b.json", "--check"], prog="t", positional=("dst", "inputs")
+    )
+    assert (cfg.dst, cfg.inputs, cfg.check) == ("out", ("a.json", "b.json"), True)
+    cfg = parse(Files, ["--dst=o", "--inputs=a,b"], prog="t", positional=("dst", "inputs"))
+    assert (cfg.dst, cfg.inputs) == ("o", ("a", "b"))

@@ -115,14 +115,40 @@ def normalize(cls: type, argv: Sequence[str]) -> list[str]:
     return out
 
 
-def parse[T](cls: type[T], argv: Sequence[str] | None, *, prog: str) -> T:
-    """`cls` from `argv` (and `--config_path=FILE.yaml`), draccus's errors and `--help`."""
+def positionals(cls: type, argv: Sequence[str], names: Sequence[str]) -> list[str]:
+    """The leading bare tokens of argv as `--name=value` for `names` in order (a sequence
+    field takes every one left), so `cmd SRC DST` reads as `cmd --src=SRC --dst=DST`."""
+    argv = list(argv)
+    lead = 0
+    while lead < len(argv) and not argv[lead].startswith("-"):
+        lead += 1
+    bare, rest = argv[:lead], argv[lead:]
+    named: list[str] = []
+    for name in names:
+        if not bare:
+            break
+        tp, _ = _lookup(cls, name)
+        if tp is not None and _is_sequence(tp):
+            named.append(f"--{name}=[{','.join(bare)}]")
+            bare = []
+        else:
+            named.append(f"--{name}={bare.pop(0)}")
+    return named + bare + rest
+
+
+def parse[T](
+    cls: type[T], argv: Sequence[str] | None, *, prog: str, positional: Sequence[str] = ()
+) -> T:
+    """`cls` from `argv` (and `--config_path=FILE.yaml`), draccus's errors and `--help`;
+    `positional` names the fields that leading bare tokens fill (see `positionals`)."""
     import sys
 
     import draccus
     from draccus.utils import DecodingError
 
     argv = sys.argv[1:] if argv is None else argv
+    if positional:
+        argv = positionals(cls, argv, positional)
     try:
         return draccus.parse(cls, args=normalize(cls, argv), prog=prog)
     except DecodingError as e:  # a value of the wrong type: argparse's exit, not a traceback
