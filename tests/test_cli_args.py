@@ -94,3 +94,11 @@ def test_positional_tokens_fill_named_fields():
     assert (cfg.dst, cfg.inputs, cfg.check) == ("out", ("a.json", "b.json"), True)
     cfg = parse(Files, ["--dst=o", "--inputs=a,b"], prog="t", positional=("dst", "inputs"))
     assert (cfg.dst, cfg.inputs) == ("o", ("a", "b"))
+
+
+def test_aliases_name_older_options(tmp_path):
+    cfg = parse(Config, ["--modes", "m2", "m3"], prog="t", aliases={"modes": "methods"})
+    assert cfg.methods == ("m2", "m3")
+    (tmp_path / "c.yaml").write_text("n: 5\n")
+    argv = ["--config", str(tmp_path / "c.yaml")]
+    assert parse(Config, argv, prog="t", aliases={"config": "config_path"}).n == 5

@@ -17,7 +17,7 @@ from __future__ import annotations
 import dataclasses
 import types
 import typing
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from typing import Any
 
 _BARE = "vlash_bare"
@@ -69,8 +69,12 @@ def _lookup(cls: type, dotted: str) -> tuple[Any, dataclasses.Field | None]:
     return _unwrap_optional(tp), f
 
 
-def normalize(cls: type, argv: Sequence[str]) -> list[str]:
-    """Rewrite argv into draccus's spelling for `cls` (see the module docstring)."""
+def normalize(
+    cls: type, argv: Sequence[str], aliases: Mapping[str, str] | None = None
+) -> list[str]:
+    """Rewrite argv into draccus's spelling for `cls` (see the module docstring); `aliases`
+    maps an older option name to its field (`{"modes": "methods"}`)."""
+    aliases = aliases or {}
     out: list[str] = []
     i, argv = 0, list(argv)
     while i < len(argv):
@@ -80,6 +84,7 @@ def normalize(cls: type, argv: Sequence[str]) -> list[str]:
             out.append(tok)
             continue
         name, eq, value = tok[2:].partition("=")
+        name = aliases.get(name, aliases.get(name.replace("-", "_"), name))
         tp, f = _lookup(cls, name)
         if tp is None and "-" in name:
             alt = name.replace("-", "_")
@@ -137,10 +142,16 @@ def positionals(cls: type, argv: Sequence[str], names: Sequence[str]) -> list[st
 
 
 def parse[T](
-    cls: type[T], argv: Sequence[str] | None, *, prog: str, positional: Sequence[str] = ()
+    cls: type[T],
+    argv: Sequence[str] | None,
+    *,
+    prog: str,
+    positional: Sequence[str] = (),
+    aliases: Mapping[str, str] | None = None,
 ) -> T:
     """`cls` from `argv` (and `--config_path=FILE.yaml`), draccus's errors and `--help`;
-    `positional` names the fields that leading bare tokens fill (see `positionals`)."""
+    `positional` names the fields that leading bare tokens fill (see `positionals`),
+    `aliases` older option names of fields (see `normalize`)."""
     import sys
 
     import draccus
@@ -150,7 +161,7 @@ def parse[T](
     if positional:
         argv = positionals(cls, argv, positional)
     try:
-        return draccus.parse(cls, args=normalize(cls, argv), prog=prog)
+        return draccus.parse(cls, args=normalize(cls, argv, aliases), prog=prog)
     except DecodingError as e:  # a value of the wrong type: argparse's exit, not a traceback
         raise usage_error(prog, str(e)) from None
 

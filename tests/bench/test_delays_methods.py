@@ -360,17 +360,7 @@ def test_the_fitted_roll_forward_is_the_calibrated_servo():
 
 
 def test_the_quick_study_covers_both_action_kinds_and_the_full_one_delta():
-    import argparse
-
-    def ns(quick: bool) -> argparse.Namespace:
-        return argparse.Namespace(
-            study=8, checkpoints=None, tasks=None, methods=None, suites=None,
-            action_kinds=None, action_noise=None, latency_models=None, n=None,
-            quick=quick, horizons=None, delays=[0, 1, 2, 3, 4],
-        )  # fmt: skip
-
-    quick, full = ns(True), ns(False)
-    delays.study_defaults(quick, [0, 1, 2, 3, 4])
-    delays.study_defaults(full, [0, 1, 2, 3, 4])
-    assert quick.action_kinds == ["delta", "absolute"] and quick.delays == [0, 2, 4]
-    assert full.action_kinds == ["delta"] and set(quick.methods) == set(delays.STUDY_METHODS)
+    quick = delays.study_defaults(delays.DelaysBenchConfig(study=8, quick=True))
+    full = delays.study_defaults(delays.DelaysBenchConfig(study=8))
+    assert quick.action_kinds == ("delta", "absolute") and quick.delays == (0, 2, 4)
+    assert full.action_kinds == ("delta",) and set(quick.methods or ()) == set(delays.STUDY_METHODS)

@@ -50,8 +50,8 @@ initial states and disturbances.
 
 from __future__ import annotations
 
-import argparse
 import csv
+import dataclasses
 import functools
 import math
 import time
@@ -71,12 +71,14 @@ from vlash.bench.delays_train import (
     ObservationKind,
     Suite,
 )
+from vlash.cli_args import option, parse, usage_error
 from vlash.report import machine, write_json
 from vlash.runtime import lifetime as _lifetime
 from vlash.runtime import methods as _methods
 from vlash.runtime.methods import Method
 from vlash.runtime.modes import ModeName
 from vlash.sim import sweep_report as _report
+from vlash.sim import tasks as _tasks
 from vlash.sim.latency import LATENCY_MODELS, LatencyModel
 from vlash.sim.sweep_report import ci95, task_means
 
@@ -628,7 +630,8 @@ def plot(
     path: Path,
     tasks: list[str],
     methods: list[str],
-    cfg,
+    cfg: DelaysBenchConfig,
+    chunk: int,
     setting: Setting | None = None,
 ) -> Path:
     where = None if setting is None else setting.row()
@@ -638,16 +641,18 @@ def plot(
         path,
         tasks,
         methods,
-        delays=cfg.delays,
+        delays=list(cfg.delays),
         horizon_delay=cfg.horizon_delay,
-        max_horizon=cfg.chunk,
-        title=f"vlash bench delays: {axes}H={cfg.chunk}, {cfg.n} rollouts per point, 95% CI bands",
+        max_horizon=chunk,
+        title=f"vlash bench delays: {axes}H={chunk}, {cfg.n} rollouts per point, 95% CI bands",
         sync=_sync(methods),
         where=where,
     )
 
 
-def summary(results: list[dict], cfg, setting: Setting | None = None) -> dict[str, Any]:
+def summary(
+    results: list[dict], cfg: DelaysBenchConfig, setting: Setting | None = None
+) -> dict[str, Any]:
     """The issue's targets, averaged over tasks (in `setting`; None: any)."""
 
     def get(name, d):
@@ -732,27 +737,54 @@ def study_root(chunk: int, seed: int) -> Path:
     return STUDY_ROOT / f"h{chunk}" / f"seed{seed}"
 
 
-def study_defaults(cfg: argparse.Namespace, default_delays: list[int]) -> None:
-    """Fill what `--study H` sets and the command line left unset."""
-    if cfg.study not in STUDY["chunks"]:
+def study_defaults(cfg: DelaysBenchConfig) -> DelaysBenchConfig:
+    """`cfg` with what `--study H` sets filled where the command line left it unset
+    (ValueError for an H with no study)."""
+    if cfg.study is None or cfg.study not in STUDY["chunks"]:
         raise ValueError(f"--study: no study at H={cfg.study}; valid: {list(STUDY['chunks'])}")
-    cfg.checkpoints = cfg.checkpoints or [str(study_root(cfg.study, s)) for s in STUDY["seeds"]]
-    cfg.tasks = cfg.tasks or list(STUDY["tasks"])
-    cfg.methods = cfg.methods or list(STUDY_METHODS)
-    cfg.suites = cfg.suites or ["dynamics"]
     chunk = STUDY["chunks"][cfg.study]
     kinds = chunk.get("quick_action_kinds", ["delta"]) if cfg.quick else ["delta"]
-    cfg.action_kinds = cfg.action_kinds or list(kinds)
-    cfg.action_noise = cfg.action_noise or ["dynamics=0.1"]
-    cfg.latency_models = cfg.latency_models or list(
-        chunk.get("latency_models", STUDY["latency_models"])
+    delays = cfg.delays
+    if delays == DELAYS:
+        delays = tuple(chunk["delays"][::2] if cfg.quick else chunk["delays"])
+    return dataclasses.replace(
+        cfg,
+        checkpoints=cfg.checkpoints or tuple(str(study_root(cfg.study, s)) for s in STUDY["seeds"]),
+        tasks=cfg.tasks or tuple(STUDY["tasks"]),
+        methods=cfg.methods or STUDY_METHODS,
+        suites=cfg.suites or ("dynamics",),
+        action_kinds=cfg.action_kinds or tuple(kinds),
+        action_noise=cfg.action_noise or ("dynamics=0.1",),
+        latency_models=cfg.latency_models
+        or tuple(chunk.get("latency_models", STUDY["latency_models"])),
+        n=cfg.n or (STUDY["quick_n"] if cfg.quick else STUDY["n"]),
+        horizons=() if cfg.horizons is None else cfg.horizons,
+        delays=delays,
     )
-    cfg.n = cfg.n or (STUDY["quick_n"] if cfg.quick else STUDY["n"])
-    if cfg.horizons is None:
-        cfg.horizons = []
-    if cfg.delays == default_delays:
-        delays = STUDY["chunks"][cfg.study]["delays"]
-        cfg.delays = delays[::2] if cfg.quick else list(delays)
+
+
+def resolve(cfg: DelaysBenchConfig) -> DelaysBenchConfig:
+    """`cfg` with every default that depends on other options filled (`--study`, `--quick`,
+    `--all`), so the sweep reads one complete config."""
+    from vlash.sim import tasks as _tasks
+
+    if cfg.study is not None:
+        cfg = study_defaults(cfg)
+    return dataclasses.replace(
+        cfg,
+        action_noise=cfg.action_noise or ("0",),
+        latency_models=cfg.latency_models or ("fixed",),
+        n=cfg.n or (64 if cfg.quick else 1024),
+        horizons=cfg.horizons
+        if cfg.horizons is not None
+        else ((2, 4, 7) if cfg.quick else HORIZONS),
+        tasks=cfg.tasks or tuple(sorted(_tasks.TASKS)),
+        methods=cfg.methods or tuple(METHODS if cfg.all else DEFAULT_METHODS),
+        suites=cfg.suites or (tuple(SUITES) if cfg.all else ("kinematic",)),
+        action_kinds=cfg.action_kinds or (tuple(ACTION_KINDS) if cfg.all else ("delta",)),
+        observations=cfg.observations or (tuple(OBSERVATIONS) if cfg.all else ("symbolic",)),
+        rtc_s_sweep=cfg.rtc_s_sweep or cfg.all,
+    )
 
 
 def sweep_chunk(
@@ -854,131 +886,106 @@ def settings_of(
     ]
 
 
-def main(argv: list[str] | None = None) -> int:
-    from vlash.bench.delays_train import DEFAULT_OUT, DISTURBANCE
-    from vlash.sim import tasks as _tasks
+@dataclass(frozen=True)
+class DelaysBenchConfig:
+    """`vlash bench delays`: success vs inference delay on the dynamic tasks, every async
+    method of the sweep registry on equal terms."""
 
-    p = argparse.ArgumentParser(prog="vlash bench delays", description=__doc__.splitlines()[0])
-    p.add_argument("--quick", action="store_true", help="64 rollouts per point, K in 2,4,7")
-    p.add_argument(
-        "--study",
-        type=int,
-        nargs="?",
-        const=8,
-        default=None,
-        metavar="H",
+    quick: bool = False  # 64 rollouts per point, K in 2,4,7
+    study: int | None = option(
+        None,
+        bare=8,
         help="the equal-terms comparison (docs/results/bench_methods.json) on its shipped "
-        f"checkpoints of chunk size H (default 8; of {list(STUDY['chunks'])}): "
+        f"checkpoints of chunk size H (bare --study: 8; of {list(STUDY['chunks'])}): "
         f"{STUDY['tasks']} on the dynamics suite, training seeds {STUDY['seeds']} pooled, "
         f"every method of STUDY_METHODS, latency models {STUDY['latency_models']}, Δ up to "
         f"H's d_max ({ {h: c['delays'] for h, c in STUDY['chunks'].items()} }); with --quick: "
         f"{STUDY['quick_n']} rollouts per seed and point, every other Δ, at H = 8 delta and "
-        "absolute actions (the full study: --action-kinds absolute --latency-models fixed for "
-        "the absolute one). Flags given explicitly still override it",
+        "absolute actions (the full study: --action_kinds=absolute --latency_models=fixed for "
+        "the absolute one). Options given explicitly still override it",
     )
-    p.add_argument("--n", type=int, default=None, help="rollouts per point (default 1024)")
-    p.add_argument("--tasks", nargs="*", default=None, help=f"default: {sorted(_tasks.TASKS)}")
-    p.add_argument(
-        "--methods",
-        nargs="*",
-        default=None,
-        help=f"default: {' '.join(DEFAULT_METHODS)}. Valid: {_methods.describe(SWEEP_METHODS)}",
+    n: int | None = None  # rollouts per point (default 1024)
+    tasks: tuple[str, ...] | None = option(None, help=f"default: {','.join(sorted(_tasks.TASKS))}")
+    methods: tuple[str, ...] | None = option(
+        None,
+        help=f"default: {','.join(DEFAULT_METHODS)}. Valid: {_methods.describe(SWEEP_METHODS)}",
     )
-    p.add_argument("--delays", nargs="*", type=int, default=list(DELAYS))
-    p.add_argument("--horizons", nargs="*", type=int, default=None)
-    p.add_argument("--horizon-delay", type=int, default=HORIZON_PANEL_DELAY)
-    p.add_argument(
-        "--suites", nargs="*", default=None, help=f"of {list(SUITES)}; default kinematic"
+    delays: tuple[int, ...] = DELAYS  # inference delays Δ in control steps
+    horizons: tuple[int, ...] | None = None  # execution horizons K of the horizon panel
+    horizon_delay: int = HORIZON_PANEL_DELAY  # Δ of the horizon panel
+    suites: tuple[str, ...] | None = option(None, help=f"of {list(SUITES)}; default kinematic")
+    action_kinds: tuple[str, ...] | None = option(
+        None, help=f"of {list(ACTION_KINDS)}; default delta"
     )
-    p.add_argument(
-        "--action-kinds", nargs="*", default=None, help=f"of {list(ACTION_KINDS)}; default delta"
+    observations: tuple[str, ...] | None = option(
+        None, help=f"of {list(OBSERVATIONS)}; default symbolic"
     )
-    p.add_argument(
-        "--observations",
-        nargs="*",
-        default=None,
-        help=f"of {list(OBSERVATIONS)}; default symbolic",
+    action_noise: tuple[str, ...] | None = option(
+        None,
+        help="env action noise in evaluation, must match the checkpoints' demos (default 0): "
+        "one value for every suite and/or SUITE=VALUE (e.g. dynamics=0.1)",
     )
-    p.add_argument(
-        "--action-noise",
-        nargs="*",
-        default=None,
-        help="env action noise in evaluation, must match the checkpoints' demos (default 0): one value "
-        "for every suite and/or SUITE=VALUE (e.g. dynamics=0.1)",
-    )
-    p.add_argument(
-        "--latency-models",
-        nargs="*",
-        default=None,
+    latency_models: tuple[str, ...] | None = option(
+        None,
         help=f"of {list(LATENCY_MODELS)} (vlash.sim.latency): fixed Δ per point, or each "
         "inference's delay drawn around Δ, the engine planning with its measured p90",
     )
-    p.add_argument(
-        "--rtc-s-sweep",
-        action="store_true",
-        help="PI's sweep: naive and the RTC methods at every s in [max(Δ,1), H-Δ]",
+    rtc_s_sweep: bool = False  # PI's sweep: naive and the RTC methods at every s in [max(Δ,1), H-Δ]
+    all: bool = option(
+        False,
+        help="every method, suite, action kind and observation, and the s sweep (options "
+        "given explicitly still restrict it)",
     )
-    p.add_argument(
-        "--all",
-        action="store_true",
-        help="every method, suite, action kind and observation, and the s sweep "
-        "(flags given explicitly still restrict it)",
+    checkpoints: tuple[str, ...] | None = option(
+        None,
+        help="checkpoint directories, one per training seed: every point runs with each and "
+        "the rows pool them (default: outputs/delays/checkpoints where it has a checkpoint, "
+        "else the shipped ones)",
     )
-    p.add_argument(
-        "--checkpoints",
-        nargs="*",
-        default=None,
-        help=f"checkpoint directories, one per training seed: every point runs with each and "
-        f"the rows pool them (default: {DEFAULT_OUT} where it has a checkpoint, else the "
-        "shipped ones)",
-    )
-    p.add_argument(
-        "--disturbance",
-        type=float,
-        default=DISTURBANCE,
-        help="task disturbance level; must match the checkpoints' demos",
-    )
-    p.add_argument("--out", default="outputs/delays")
-    p.add_argument("--json", default=None)
-    p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--jobs", type=int, default=2, help="worker processes (1 torch thread each)")
-    p.add_argument(
-        "--resume",
-        action="store_true",
+    disturbance: float = DISTURBANCE  # task disturbance level; must match the checkpoints' demos
+    out: str = "outputs/delays"  # where delays.{csv,json,png} and the partial log go
+    json: str | None = None  # also write the JSON here
+    seed: int = 0  # env seed of every point (the same for every method)
+    jobs: int = 2  # worker processes (1 torch thread each)
+    resume: bool = option(
+        False,
         help="reuse the points already in <out>/delays.partial.jsonl (same n) and run the rest",
     )
-    cfg = p.parse_args(argv)
-    if cfg.study is not None:
-        try:
-            study_defaults(cfg, p.get_default("delays"))
-        except ValueError as e:
-            p.error(str(e))
-    cfg.action_noise = cfg.action_noise or ["0"]
-    cfg.latency_models = cfg.latency_models or ["fixed"]
-    cfg.n = cfg.n or (64 if cfg.quick else 1024)
-    cfg.horizons = (
-        cfg.horizons if cfg.horizons is not None else ([2, 4, 7] if cfg.quick else list(HORIZONS))
-    )
-    tasks = cfg.tasks or sorted(_tasks.TASKS)
-    methods = cfg.methods or list(METHODS if cfg.all else DEFAULT_METHODS)
-    cfg.suites = cfg.suites or (list(SUITES) if cfg.all else ["kinematic"])
-    cfg.action_kinds = cfg.action_kinds or (list(ACTION_KINDS) if cfg.all else ["delta"])
-    cfg.observations = cfg.observations or (list(OBSERVATIONS) if cfg.all else ["symbolic"])
-    cfg.rtc_s_sweep = cfg.rtc_s_sweep or cfg.all
+
+
+PROG = "vlash bench delays"
+
+
+def main(argv: list[str] | None = None) -> int:
+    from vlash.sim import tasks as _tasks
+
+    try:
+        cfg = resolve(parse(DelaysBenchConfig, argv, prog=PROG))
+    except ValueError as e:
+        raise usage_error(PROG, str(e)) from None
+    assert cfg.n is not None  # resolve() fills it
+    tasks, methods = list(cfg.tasks or ()), list(cfg.methods or ())
+    suites = list(cfg.suites or ())
+    checkpoints = list(cfg.checkpoints) if cfg.checkpoints else None
     try:
         for t in tasks:
             _tasks.task_classes(t)
         for name in methods:
             method(name)
-        settings = settings_of(cfg.suites, cfg.action_kinds, cfg.observations, cfg.latency_models)
+        settings = settings_of(
+            suites,
+            list(cfg.action_kinds or ()),
+            list(cfg.observations or ()),
+            list(cfg.latency_models or ()),
+        )
         if any(d < 0 for d in cfg.delays) or cfg.horizon_delay < 0:
             raise ValueError("delays must be >= 0")
         if cfg.n < 1 or cfg.jobs < 1:
             raise ValueError("--n and --jobs must be >= 1")
-        cfg.action_noise = parse_action_noise(cfg.action_noise)
-        if cfg.disturbance < 0 or min(cfg.action_noise.values()) < 0:
+        noise = parse_action_noise(list(cfg.action_noise or ()))
+        if cfg.disturbance < 0 or min(noise.values()) < 0:
             raise ValueError("--disturbance and --action-noise must be >= 0")
-        caches = policy_caches(cfg.checkpoints, cfg.disturbance, cfg.action_noise)
+        caches = policy_caches(checkpoints, cfg.disturbance, noise)
         policies = caches[0]
         skipped: dict[tuple[str, str], str] = {}
         """(setting tag, method) -> why it cannot run there (left out, and said)."""
@@ -1030,9 +1037,14 @@ def main(argv: list[str] | None = None) -> int:
                 f"{count} checkpoint(s) missing under {roots} (A2C2 heads counted); train them with "
                 "(checkpoints already there are reused):\n  " + "\n  ".join(commands)
             )
-        cfg.chunk = sweep_chunk(caches, settings, tasks, methods, skipped)
+        chunk = sweep_chunk(caches, settings, tasks, methods, skipped)
         points = grid(
-            methods, cfg.delays, cfg.horizons, cfg.horizon_delay, cfg.rtc_s_sweep, cfg.chunk
+            methods,
+            list(cfg.delays),
+            list(cfg.horizons or ()),
+            cfg.horizon_delay,
+            cfg.rtc_s_sweep,
+            chunk,
         )
         for st in settings:
             for t in tasks:
@@ -1046,7 +1058,7 @@ def main(argv: list[str] | None = None) -> int:
                         for cache in caches:
                             cache.get(t, method(name), st)
     except (ValueError, FileNotFoundError) as e:
-        p.error(str(e))
+        raise usage_error(PROG, str(e)) from None
     for (tag, name), why in skipped.items():
         print(f"note: {name} is left out of {tag}: {why}")
 
@@ -1080,7 +1092,7 @@ def main(argv: list[str] | None = None) -> int:
             same = (
                 r["n"] == cfg.n
                 and r.get("disturbance", 1.0) == cfg.disturbance
-                and r.get("action_noise", 0.0) == cfg.action_noise[r.get("suite", "kinematic")]
+                and r.get("action_noise", 0.0) == noise[r.get("suite", "kinematic")]
             )
             if same and r["task"] in tasks and point_key(r) in wanted:
                 results.append(r)
@@ -1111,7 +1123,7 @@ def main(argv: list[str] | None = None) -> int:
     start = time.perf_counter()
     bar = tqdm(total=len(items), desc=f"bench delays (jobs={cfg.jobs})", unit="pt")
     if cfg.jobs <= 1:
-        _init_worker(cfg.checkpoints, cfg.disturbance, cfg.action_noise)
+        _init_worker(checkpoints, cfg.disturbance, noise)
         for item in items:
             st, t, name, d, k, i = item
             bar.set_postfix_str(f"{st.tag} {t} {name} Δ={d} K={k} set {i}")
@@ -1126,7 +1138,7 @@ def main(argv: list[str] | None = None) -> int:
             cfg.jobs,
             mp_context=mp.get_context("spawn"),
             initializer=_init_worker,
-            initargs=(cfg.checkpoints, cfg.disturbance, cfg.action_noise, os.getpid()),
+            initargs=(checkpoints, cfg.disturbance, noise, os.getpid()),
         ) as pool:
             futures = [pool.submit(_point, item, cfg.n, cfg.seed) for item in items]
             for fut in futures:
@@ -1174,28 +1186,28 @@ def main(argv: list[str] | None = None) -> int:
         w = csv.DictWriter(f, fieldnames=keys, extrasaction="ignore")
         w.writeheader()
         w.writerows(everything)
-    pngs = [plot(everything, out / "delays.png", tasks, methods, cfg, settings[0])]
+    pngs = [plot(everything, out / "delays.png", tasks, methods, cfg, chunk, settings[0])]
     for st in settings[1:]:
-        pngs.append(plot(everything, out / f"delays_{st.tag}.png", tasks, methods, cfg, st))
+        pngs.append(plot(everything, out / f"delays_{st.tag}.png", tasks, methods, cfg, chunk, st))
     targets = {st.tag: summary(everything, cfg, st) for st in settings}
     payload = {
         "config": {
             "n": cfg.n,
             "tasks": tasks,
             "methods": methods,
-            "delays": cfg.delays,
-            "horizons": cfg.horizons,
+            "delays": list(cfg.delays),
+            "horizons": list(cfg.horizons or ()),
             "horizon_delay": cfg.horizon_delay,
             "quick": cfg.quick,
             "all": cfg.all,
             "rtc_s_sweep": cfg.rtc_s_sweep,
             "seed": cfg.seed,
             "disturbance": cfg.disturbance,
-            "action_noise": {st: cfg.action_noise[st] for st in cfg.suites},
-            "H": cfg.chunk,
-            "suites": cfg.suites,
-            "action_kinds": cfg.action_kinds,
-            "observations": cfg.observations,
+            "action_noise": {st: noise[st] for st in suites},
+            "H": chunk,
+            "suites": suites,
+            "action_kinds": list(cfg.action_kinds or ()),
+            "observations": list(cfg.observations or ()),
             "checkpoint_sets": len(caches),
             "checkpoints": {
                 f"{st.tag}/{t}/{m}": [
@@ -1229,9 +1241,9 @@ def main(argv: list[str] | None = None) -> int:
         for panel, text in _report.panel_tables(
             everything,
             methods,
-            delays=cfg.delays,
+            delays=list(cfg.delays),
             horizon_delay=cfg.horizon_delay,
-            max_horizon=cfg.chunk,
+            max_horizon=chunk,
             sync=sync,
             where=where,
         ):
@@ -1241,13 +1253,18 @@ def main(argv: list[str] | None = None) -> int:
             print(f"\n{head}, {metric} (delay panel):")
             print(
                 _report.metric_table(
-                    everything, methods, delays=cfg.delays, metric=metric, sync=sync, where=where
+                    everything,
+                    methods,
+                    delays=list(cfg.delays),
+                    metric=metric,
+                    sync=sync,
+                    where=where,
                 )
             )
         if cfg.rtc_s_sweep:
             for name in methods:
                 sweep = _report.s_sweep_table(
-                    everything, name, delays=cfg.delays, max_horizon=cfg.chunk, where=where
+                    everything, name, delays=list(cfg.delays), max_horizon=chunk, where=where
                 )
                 if sweep is not None and METHODS[name].mode in S_SWEEP_MODES:
                     print(f"\n{head}, {name} success vs execution horizon s (PI's sweep):")
