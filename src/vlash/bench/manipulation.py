@@ -56,17 +56,18 @@ concatenated, task means, targets and plot recomputed, each run's grid and comma
 
 from __future__ import annotations
 
-import argparse
 import json
 import math
 import shlex
 import sys
 import time
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
+from vlash.cli_args import option, parse, usage_error
 from vlash.report import machine, table, write_json
 from vlash.runtime import methods as _methods
 from vlash.runtime.methods import Method
@@ -530,40 +531,48 @@ def merge(payloads: list[dict[str, Any]], names: list[str]) -> dict[str, Any]:
     return out
 
 
+@dataclass(frozen=True)
+class ManipulationMergeConfig:
+    """`vlash bench manipulation merge A.json B.json ... --out=FILE.json`: one JSON (and
+    plots) from several runs."""
+
+    inputs: tuple[str, ...] = ()  # `vlash bench manipulation --json` files (positional)
+    out: str = ""  # the merged JSON (required)
+    plot_delay: int = 2  # Δ of the plots (else the largest run)
+    no_plot: bool = False  # write no PNG
+
+
+MERGE_PROG = "vlash bench manipulation merge"
+
+
 def merge_main(argv: list[str]) -> int:
     """`vlash bench manipulation merge A.json B.json ... --out FILE.json`: `merge`, then one
     PNG per policy beside the output (FILE.png for one policy, FILE-{policy}.png for more)."""
-    p = argparse.ArgumentParser(
-        prog="vlash bench manipulation merge", description=(merge.__doc__ or "").splitlines()[0]
-    )
-    p.add_argument("inputs", nargs="+", type=Path, help="`vlash bench manipulation --json` files")
-    p.add_argument("--out", required=True, type=Path, help="the merged JSON")
-    p.add_argument(
-        "--plot-delay", type=int, default=2, help="Δ of the plots (else the largest run)"
-    )
-    p.add_argument("--no-plot", action="store_true", help="write no PNG")
-    a = p.parse_args(argv)
-    payloads = [json.loads(f.read_text()) for f in a.inputs]
+    cfg = parse(ManipulationMergeConfig, argv, prog=MERGE_PROG, positional=("inputs",))
+    if not cfg.inputs or not cfg.out:
+        raise usage_error(MERGE_PROG, "needs input JSONs and --out=FILE.json")
+    inputs, out = [Path(f) for f in cfg.inputs], Path(cfg.out)
+    payloads = [json.loads(f.read_text()) for f in inputs]
     try:
-        merged = merge(payloads, [f.name for f in a.inputs])
+        merged = merge(payloads, [f.name for f in inputs])
     except ValueError as e:
-        p.error(str(e))
-    if not a.no_plot:
+        raise usage_error(MERGE_PROG, str(e)) from None
+    if not cfg.no_plot:
         rows = merged["results"]
         delays = sorted({r["delay"] for r in rows})
-        delay = a.plot_delay if a.plot_delay in delays else max(delays)
+        delay = cfg.plot_delay if cfg.plot_delay in delays else max(delays)
         policies = list(dict.fromkeys(r["policy"] for r in rows))
         for x in policies:
             png = (
-                a.out.with_suffix(".png")
+                out.with_suffix(".png")
                 if len(policies) == 1
-                else a.out.with_name(f"{a.out.stem}-{x}.png")
+                else out.with_name(f"{out.stem}-{x}.png")
             )
             png.parent.mkdir(parents=True, exist_ok=True)
             plot([r for r in rows if r["policy"] == x], png, delay, title=x)
             merged["plots"].append(str(png))
-    write_json(a.out, merged)
-    print(f"{len(merged['results'])} rows from {len(payloads)} runs -> {a.out}")
+    write_json(out, merged)
+    print(f"{len(merged['results'])} rows from {len(payloads)} runs -> {out}")
     return 0
 
 
@@ -715,57 +724,61 @@ def train(
     return info
 
 
+@dataclass(frozen=True)
+class ManipulationBenchConfig:
+    """`vlash bench manipulation`: MuJoCo pick / stack / sort, success and completion time
+    vs delay x action quantization."""
+
+    quick: bool = option(
+        False,
+        help="Δ in {0,2}, q in {1,2}, 8 episodes a point (small VLA: 4 envs per checkpoint "
+        "set; the learned policies on pick_place only unless --tasks is given)",
+    )
+    json: str | None = None  # also write the JSON here
+    out: str = str(DEFAULT_OUT)  # output directory
+    checkpoints: tuple[str, ...] | None = option(
+        None,
+        help="dirs, each with {policy}-{plain,offsets} for the learned policies run (one per "
+        "training seed; rows pool them); default: the --train ones when --train, else the "
+        "shipped seed0,seed1 (small_vla only)",
+    )
+    train: bool = False  # record the demos and retrain the learned --policies first
+    episodes: int = DEMO_EPISODES  # --train: demos per task
+    steps: int | None = None  # --train: override the configs' steps
+    encoder_steps: int | None = option(
+        None,
+        help="--train: image-encoder pre-training steps (small VLA 2,000, SmolVLA's vision "
+        "tower 1,000)",
+    )
+    encoder_envs: int | None = option(
+        None, help="--train: envs per expert rollout for the encoder's frames (32)"
+    )
+    train_seeds: tuple[int, ...] = TRAIN_SEEDS  # --train: training seeds, one checkpoint set each
+    tasks: tuple[str, ...] | None = option(None, help=f"of {','.join(TASKS)} (default: all)")
+    policies: tuple[str, ...] = option(
+        DEFAULT_POLICIES,
+        help=f"of {','.join(POLICIES)} (smolvla: no shipped checkpoints; --train or --checkpoints)",
+    )
+    methods: tuple[str, ...] = option(tuple(METHODS), help=f"of {','.join(METHODS)}")
+    delays: tuple[int, ...] | None = None  # inference delays Δ (default 0,1,2,3; --quick 0,2)
+    q: tuple[float, ...] | None = None  # quantization factors (default 1,1.5,2,3; --quick 1,2)
+    n: int | None = None  # envs per task and point
+    seed: int = 1000  # env seed of every point (the same for every method)
+    plot_delay: int = 2  # Δ of the plots (else the largest run)
+    episode_steps: int | None = None  # ticks per episode (200)
+    min_k: int = option(
+        EXECUTION_HORIZON, help="K = max(delay, min_k) macro-actions per chunk (1: K = max(Δ, 1))"
+    )
+
+
+PROG = "vlash bench manipulation"
+
+
 def main(argv: list[str] | None = None) -> int:
     argv = sys.argv[1:] if argv is None else list(argv)
     if argv[:1] == ["merge"]:
         return merge_main(argv[1:])
-    p = argparse.ArgumentParser(prog="vlash bench manipulation", description=__doc__.split("\n")[0])
-    p.add_argument(
-        "--quick",
-        action="store_true",
-        help="Δ in {0,2}, q in {1,2}, 8 episodes a point (small VLA: 4 envs per checkpoint set)",
-    )
-    p.add_argument("--json", type=Path, default=None, help="also write the JSON here")
-    p.add_argument("--out", type=Path, default=DEFAULT_OUT, help="output directory")
-    p.add_argument("--checkpoints", default=None,
-                   help="comma-separated dirs, each with {policy}-{plain,offsets} for the "
-                   "learned policies run (one per training seed; rows pool them); default: "
-                   "the --train ones when --train, else the shipped seed0,seed1 (small_vla "
-                   "only)")  # fmt: skip
-    p.add_argument("--train", action="store_true",
-                   help="record the demos and retrain the learned --policies first")  # fmt: skip
-    p.add_argument("--episodes", type=int, default=DEMO_EPISODES, help="--train: demos per task")
-    p.add_argument("--steps", type=int, default=None, help="--train: override the configs' steps")
-    p.add_argument(
-        "--encoder-steps",
-        type=int,
-        default=None,
-        help="--train: image-encoder pre-training steps (small VLA 2,000, SmolVLA's vision "
-        "tower 1,000)",
-    )
-    p.add_argument(
-        "--encoder-envs",
-        type=int,
-        default=None,
-        help="--train: envs per expert rollout for the encoder's frames (32)",
-    )
-    p.add_argument("--train-seeds", default=",".join(map(str, TRAIN_SEEDS)),
-                   help="--train: training seeds, one checkpoint set each")  # fmt: skip
-    p.add_argument("--tasks", default=",".join(TASKS))
-    p.add_argument("--policies", default=",".join(DEFAULT_POLICIES),
-                   help=f"comma-separated, of {', '.join(POLICIES)} (smolvla: no shipped "
-                   "checkpoints; --train or --checkpoints)")  # fmt: skip
-    p.add_argument("--methods", default=",".join(METHODS))
-    p.add_argument("--delays", default=None)
-    p.add_argument("--q", default=None, help="quantization factors, comma-separated")
-    p.add_argument("--n", type=int, default=None, help="envs per task and point")
-    p.add_argument("--seed", type=int, default=1000)
-    p.add_argument("--plot-delay", type=int, default=2)
-    p.add_argument("--episode-steps", type=int, default=None, help="ticks per episode (200)")
-    p.add_argument("--min-k", type=int, default=EXECUTION_HORIZON,
-                   help="K = max(delay, min_k) macro-actions per chunk (1: K = max(Δ, 1))")  # fmt: skip
-    a = p.parse_args(argv)
-
+    a = parse(ManipulationBenchConfig, argv, prog=PROG)
     import os
 
     os.environ.setdefault("MUJOCO_GL", "egl")
@@ -773,57 +786,50 @@ def main(argv: list[str] | None = None) -> int:
 
     torch.set_num_threads(1)
     t0 = time.perf_counter()
-    policies = tuple(x for x in a.policies.split(",") if x)
+    policies = a.policies
     for x in policies:
         if x not in POLICIES:
-            raise SystemExit(f"unknown policy {x!r}; valid: {list(POLICIES)}")
+            raise usage_error(PROG, f"unknown policy {x!r}; valid: {list(POLICIES)}")
     learned = tuple(x for x in policies if x in LEARNED)
     training = None
-    train_seeds = tuple(int(x) for x in a.train_seeds.split(",") if x)
+    train_seeds = a.train_seeds
+    out = Path(a.out)
     if a.train:
         enc = [] if a.encoder_steps is None else ["--steps", str(a.encoder_steps)]
         enc += [] if a.encoder_envs is None else ["--envs", str(a.encoder_envs)]
-        vision = [] if a.encoder_steps is None else ["--vision-steps", str(a.encoder_steps)]
+        vision = [] if a.encoder_steps is None else ["--vision_steps", str(a.encoder_steps)]
         vision += [] if a.encoder_envs is None else ["--envs", str(a.encoder_envs)]
-        training = train(
-            a.out, a.episodes, a.steps, train_seeds, tuple(enc), learned, tuple(vision)
-        )
+        training = train(out, a.episodes, a.steps, train_seeds, tuple(enc), learned, tuple(vision))
     ckpt: list[Path] = (
-        [Path(x) for x in a.checkpoints.split(",") if x]
+        [Path(x) for x in a.checkpoints]
         if a.checkpoints
-        else train_sets(a.out, train_seeds)
+        else train_sets(out, train_seeds)
         if a.train
         else list(SHIPPED_CHECKPOINT_SETS)
     )
-    delays = (
-        tuple(int(x) for x in a.delays.split(",")) if a.delays else ((0, 2) if a.quick else DELAYS)
-    )
-    qs = (
-        tuple(float(x) for x in a.q.split(","))
-        if a.q
-        else ((1.0, 2.0) if a.quick else QUANTIZATIONS)
-    )
+    delays = a.delays if a.delays else ((0, 2) if a.quick else DELAYS)
+    qs = a.q if a.q else ((1.0, 2.0) if a.quick else QUANTIZATIONS)
     n: int | dict[str, int] = a.n or 32
     if a.quick and a.n is None:  # 8 episodes a point, split over the checkpoint sets
         n = {"planner": 8, **{x: max(1, 8 // len(ckpt)) for x in LEARNED}}
-    tasks: tuple[str, ...] | dict[str, tuple[str, ...]] = tuple(t for t in a.tasks.split(",") if t)
-    if a.quick and a.tasks == ",".join(TASKS):  # the learned policies on pick_place only
+    tasks: tuple[str, ...] | dict[str, tuple[str, ...]] = a.tasks or TASKS
+    if a.quick and a.tasks is None:  # the learned policies on pick_place only
         tasks = {"planner": TASKS, **{x: ("pick_place",) for x in LEARNED}}
-    methods = tuple(m for m in a.methods.split(",") if m)
+    methods = a.methods
     for m in methods:
         if m not in METHODS:
-            raise SystemExit(f"unknown method {m!r}; valid: {list(METHODS)}")
+            raise usage_error(PROG, f"unknown method {m!r}; valid: {list(METHODS)}")
     rows = sweep(
         ckpt, tasks, methods, delays, qs, n, seed=a.seed, episode_steps=a.episode_steps,
         policies=policies, min_k=a.min_k,
     )  # fmt: skip
     means = task_mean_rows(rows)
     goals = policy_targets(rows, means, policies)
-    a.out.mkdir(parents=True, exist_ok=True)
+    out.mkdir(parents=True, exist_ok=True)
     plot_delay = a.plot_delay if a.plot_delay in delays else max(delays)
     pngs = []
     for x in policies:
-        png = a.out / f"manipulation-{x}.png"
+        png = out / f"manipulation-{x}.png"
         plot([r for r in rows if r["policy"] == x], png, plot_delay, title=x)
         pngs.append(str(png))
     payload = {
@@ -850,7 +856,7 @@ def main(argv: list[str] | None = None) -> int:
         "wall_s": round(time.perf_counter() - t0, 1),
         "machine": machine(),
     }
-    write_json(a.out / "manipulation.json", payload)
+    write_json(out / "manipulation.json", payload)
     if a.json:
         write_json(a.json, payload)
     cols = ["policy", "task", "method", "delay", "q", "success_rate", "ci95", "completion_s"]
