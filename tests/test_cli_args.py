@@ -50,6 +50,26 @@ def test_argparse_era_spellings_mean_the_same():
     assert parse(Config, ["--quick=false"], prog="t").quick is False
 
 
+@dataclass(frozen=True)
+class Texts:
+    task: str = ""
+    json: str | None = "x"
+    names: tuple[str, ...] = ()
+
+
+@pytest.mark.parametrize(
+    "text", ["yes", "0.10", "pick up: the cube", '{"a": "b"}', "it's", "[1, 2]", "a, b", "~"]
+)
+def test_a_str_value_is_kept_as_typed(text):
+    """draccus reads values as YAML: without the quoting `yes` came back 'True', `0.10`
+    '0.1' and `a: b` a dict's repr."""
+    cfg = parse(Texts, [f"--task={text}", "--json", text], prog="t")
+    assert cfg.task == text and cfg.json == (None if text == "~" else text)
+    assert parse(Texts, ["--names", "yes", "0.10"], prog="t").names == ("yes", "0.10")
+    assert parse(Texts, ["--names=yes,no"], prog="t").names == ("yes", "no")
+    assert parse(Texts, ["--json=null"], prog="t").json is None
+
+
 def test_normalize_leaves_unknown_options_to_draccus():
     assert normalize(Config, ["--nope", "1", "--n", "2"]) == ["--nope", "1", "--n=2"]
 

@@ -5,9 +5,9 @@
 # GPU and a fine-tuned checkpoint (a vlash train output, or any LeRobot pi05 / smolvla /
 # ... LIBERO checkpoint):
 #
-#   vlash eval --config configs/eval/libero_paper.yaml --policy.path=OUTPUT_DIR
+#   vlash eval --config_path=configs/eval/libero_paper.yaml --policy.path=OUTPUT_DIR
 #
-# Any key can be overridden on the command line (--env.task=libero_10, --n_episodes 10, ...).
+# Any key can be overridden on the command line (--env.task=libero_10, --n_episodes=10, ...).
 env:
   type: libero
   task: libero_spatial,libero_object,libero_goal,libero_10
@@ -15,7 +15,7 @@ env:
   obs_type: pixels_agent_pos    # agentview + wrist cameras, robot state
 policy:
   device: cuda
-modes: [sync, vlash]
+methods: [sync, vlash]
 delays: [0, 1, 2, 3, 4]
 execution_horizon: 5
 n_episodes: 50                  # per task (LIBERO's standard 50 initial states per task)

@@ -1,19 +1,22 @@
 """The `vlash` command. Subcommands import their modules lazily so `vlash demo` starts fast.
+Every subcommand parses one grammar (draccus, as LeRobot's CLIs: `--a.b=c`,
+`--config_path=FILE.yaml`, `--help` lists every option; `vlash.cli_args`).
 
 vlash demo [--key=value ...]          four modes, shipped flow checkpoint, wall clock
 vlash demo scripted [--key=value ...] four modes, scripted policy on a 2-joint reacher
-vlash bench engine [--json FILE]      runtime overhead and control jitter
-vlash bench finetune [--json FILE]    shared-observation training speed-up
-vlash bench delays [--json FILE]      success vs delay on the dynamic tasks
-vlash bench manipulation [--quick] [--json FILE]  MuJoCo pick/stack/sort: delay x quantization
-vlash bench gpu [--json FILE]         full-size pi0.5 / SmolVLA latency and fine-tuning (GPU)
-vlash bench reaction [--quick] [--json FILE]  reaction latency per mode, measured (wall clock)
-vlash train CONFIG.yaml [--a.b=c ...] fine-tune with offsets
-vlash eval --env ID|module:factory --policy PATH [--n N]  success vs delay on a gymnasium env
-vlash eval --env.type=libero|pusht|aloha|... --policy.path=... [--config YAML]  on LeRobot's envs
+vlash bench engine [--json=FILE]      runtime overhead and control jitter
+vlash bench finetune [--json=FILE]    shared-observation training speed-up
+vlash bench delays [--study[=H]] [--json=FILE]  every async method vs delay, dynamic tasks
+vlash bench manipulation [--quick] [--json=FILE]  MuJoCo pick/stack/sort: delay x quantization
+vlash bench gpu [--json=FILE]         full-size pi0.5 / SmolVLA latency and fine-tuning (GPU)
+vlash bench reaction [--quick] [--json=FILE]  reaction latency per mode, measured (wall clock)
+vlash bench rtc [--json=FILE]         RTC's guidance cost and chunk-boundary smoothness
+vlash bench serve [--quick] [--json=FILE]  remote inference vs LeRobot's gRPC stack (loopback)
+vlash train CONFIG.yaml [--a.b=c ...] fine-tune with offsets (vlash train a2c2 ...: A2C2's head)
+vlash eval --env=ID|module:factory --policy=CKPT [--methods=...]  success vs delay, gymnasium env
+vlash eval --env.type=libero|pusht|aloha|... --policy.path=CKPT [--config_path=YAML]  LeRobot's envs
 vlash run --robot.type=... --policy.path=... [--a.b=c ...]  deploy on a LeRobot robot
 vlash serve --policy.path=... [--host=127.0.0.1] [--port=8765]  serve a policy (run --server=HOST:PORT)
-vlash bench serve [--quick] [--json FILE]  remote inference vs LeRobot's gRPC stack (loopback)
 """
 
 from __future__ import annotations
@@ -68,8 +71,27 @@ def _train(argv: list[str]) -> int:
     return int(train_cli.main(argv) or 0)
 
 
+def _lerobot_grammar(argv: list[str]) -> bool:
+    """`vlash eval`'s LeRobot grammar: an `--env.*` option, or a config YAML whose `env` is a
+    mapping (a LeRobot EnvConfig); else the gymnasium one (`--env=ID`)."""
+    if any(a.startswith("--env.") for a in argv):
+        return True
+    for i, a in enumerate(argv):
+        name, eq, value = a.partition("=")
+        if name in ("--config", "--config_path"):
+            path = value if eq else (argv[i + 1] if i + 1 < len(argv) else "")
+            try:
+                import yaml
+
+                with open(path) as f:
+                    return isinstance((yaml.safe_load(f) or {}).get("env"), dict)
+            except (OSError, AttributeError, yaml.YAMLError):
+                return name == "--config"  # unreadable: the grammar that says so
+    return False
+
+
 def _eval(argv: list[str]) -> int:
-    if any(a.startswith(("--env.", "--config")) for a in argv):
+    if _lerobot_grammar(argv):
         from vlash.evaluate import lerobot_env  # LeRobot's EnvConfig registry and make_env
 
         return lerobot_env.main(argv)

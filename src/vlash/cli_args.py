@@ -9,7 +9,8 @@ The few spellings draccus alone rejects but a shell user types are rewritten bef
 sees them, so argparse-era commands keep working: `--flag` for a bool field means
 `--flag=true`; a sequence field takes `--xs=a,b`, `--xs a b` or `--xs=[a,b]` (an empty
 `--xs` is the empty sequence); `--some-name` is `--some_name`; a field declared with
-`option(..., bare=V)` reads a bare `--field` as `--field=V`.
+`option(..., bare=V)` reads a bare `--field` as `--field=V`. A value for a str or Path field
+is kept as typed (draccus alone reads it as YAML: `--task=yes` became 'True').
 """
 
 from __future__ import annotations
@@ -18,6 +19,7 @@ import dataclasses
 import types
 import typing
 from collections.abc import Mapping, Sequence
+from pathlib import Path
 from typing import Any
 
 _BARE = "vlash_bare"
@@ -52,21 +54,41 @@ def _is_sequence(tp: Any) -> bool:
     )
 
 
-def _lookup(cls: type, dotted: str) -> tuple[Any, dataclasses.Field | None]:
-    """The type and field of `--a.b.c` in `cls`, or (None, None) when it names no field (a
-    choice-registry subclass's own field, say: draccus then decides)."""
+def _lookup(cls: type, dotted: str) -> tuple[Any, dataclasses.Field | None, bool]:
+    """The type, field and optional-ness of `--a.b.c` in `cls`, or (None, None, False) when
+    it names no field (a choice-registry subclass's own field, say: draccus then decides)."""
     tp: Any = cls
     f: dataclasses.Field | None = None
     for part in dotted.split("."):
         tp = _unwrap_optional(tp)
         if not dataclasses.is_dataclass(tp):
-            return None, None
+            return None, None, False
         hints = typing.get_type_hints(tp)
         fields = {x.name: x for x in dataclasses.fields(tp)}
         if part not in fields:
-            return None, None
+            return None, None, False
         f, tp = fields[part], hints[part]
-    return _unwrap_optional(tp), f
+    return _unwrap_optional(tp), f, _unwrap_optional(tp) is not tp
+
+
+_NONE = ("null", "None", "none", "~")
+
+
+def _quoted(tp: Any, raw: str, optional: bool) -> str:
+    """`raw` for a field of type `tp` as draccus must read it: draccus reads every value as
+    YAML first, so a str field given `yes` became 'True', `0.10` '0.1' and `a: b` a dict's
+    repr; a YAML single-quoted scalar keeps the text as typed (null stays None where the
+    field is optional)."""
+    if tp in (str, Path) and not (optional and raw in _NONE):
+        return "'" + raw.replace("'", "''") + "'"
+    return raw
+
+
+def _items(tp: Any, items: list[str]) -> str:
+    """A sequence field's items as one YAML flow list, each item quoted for its type."""
+    args = typing.get_args(tp)
+    item = args[0] if args else str
+    return "[" + ",".join(_quoted(item, x.strip(), False) for x in items) + "]"
 
 
 def normalize(
@@ -85,18 +107,20 @@ def normalize(
             continue
         name, eq, value = tok[2:].partition("=")
         name = aliases.get(name, aliases.get(name.replace("-", "_"), name))
-        tp, f = _lookup(cls, name)
+        tp, f, optional = _lookup(cls, name)
         if tp is None and "-" in name:
             alt = name.replace("-", "_")
             if _lookup(cls, alt)[0] is not None:
                 name = alt
-                tp, f = _lookup(cls, name)
+                tp, f, optional = _lookup(cls, name)
         if tp is None:
             out.append(f"--{name}{eq}{value}")
             continue
         if eq:
             if _is_sequence(tp) and not value.startswith("["):
-                value = "[" + value + "]" if value else "[]"
+                value = _items(tp, value.split(",")) if value else "[]"
+            elif not _is_sequence(tp):
+                value = _quoted(tp, value, optional)
             out.append(f"--{name}={value}")
             continue
         following = []
@@ -104,12 +128,13 @@ def normalize(
             following.append(argv[i])
             i += 1
         if _is_sequence(tp):
-            joined = ",".join(following)
             if len(following) == 1 and following[0].startswith("["):
-                joined = following[0][1:-1]
-            out.append(f"--{name}=[{joined}]")
+                out.append(f"--{name}={following[0]}")
+            else:
+                items = [x for tok in following for x in tok.split(",") if x != ""]
+                out.append(f"--{name}={_items(tp, items)}")
         elif following:
-            out.append(f"--{name}={following[0]}")
+            out.append(f"--{name}={_quoted(tp, following[0], optional)}")
             out.extend(following[1:])  # draccus reports them as unrecognized
         elif f is not None and _BARE in f.metadata:
             out.append(f"--{name}={f.metadata[_BARE]}")
@@ -132,12 +157,12 @@ def positionals(cls: type, argv: Sequence[str], names: Sequence[str]) -> list[st
     for name in names:
         if not bare:
             break
-        tp, _ = _lookup(cls, name)
+        tp, _, _ = _lookup(cls, name)
         if tp is not None and _is_sequence(tp):
-            named.append(f"--{name}=[{','.join(bare)}]")
+            named += [f"--{name}", *bare]
             bare = []
         else:
-            named.append(f"--{name}={bare.pop(0)}")
+            named += [f"--{name}", bare.pop(0)]
     return named + bare + rest
 
 

@@ -23,20 +23,22 @@ LeRobot's own simulators by their EnvConfig (`vlash eval --env.type=libero|pusht
 
 from __future__ import annotations
 
-import argparse
 import contextlib
 import csv
+import dataclasses
 import importlib
 import itertools
 import json
 import sys
 import time
 from collections.abc import Callable
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
+from vlash.cli_args import option, parse, usage_error
 from vlash.report import machine, write_json
 from vlash.runtime import methods as _methods
 from vlash.sim import sweep_report as _report
@@ -244,79 +246,70 @@ def checkpoint_names(specs: list[str]) -> dict[str, str]:
     return out
 
 
-def main(argv: list[str] | None = None) -> int:
-    argv = list(sys.argv[1:] if argv is None else argv)
-    asks_help = bool({"-h", "--help"} & set(argv))
-    p = argparse.ArgumentParser(
-        prog="vlash eval",
-        description=__doc__.splitlines()[0],
-        epilog=lerobot_grammar_help() if asks_help else None,  # LeRobot's import only for help
-    )
-    p.add_argument("--env", required=True, help="gymnasium id, or module:factory")
-    p.add_argument("--env-kwargs", default="{}", help="JSON keyword arguments for the env")
-    p.add_argument(
-        "--import",
-        dest="imports",
-        nargs="*",
-        default=[],
-        help="modules to import first (env registration)",
-    )
-    p.add_argument(
-        "--policy",
-        required=True,
-        nargs="+",
+@dataclass(frozen=True)
+class GymEvalConfig:
+    """`vlash eval --env=ID --policy=CKPT`: success vs inference delay on a gymnasium env."""
+
+    env: str = ""  # gymnasium id, or module:factory (required)
+    env_kwargs: str = "{}"  # JSON keyword arguments for the env
+    imports: tuple[str, ...] = ()  # modules to import first (env registration); alias --import
+    policy: tuple[str, ...] = option(
+        (),
         help="vlash checkpoints (output, step or pretrained_model dirs), each as DIR or "
-        "NAME=DIR; with several, every method runs on each, on the same env seeds, and its "
-        "rows are labelled METHOD@NAME (NAME: the dir's name by default)",
+        "NAME=DIR (required); with several, every method runs on each, on the same env "
+        "seeds, and its rows are labelled METHOD@NAME (NAME: the dir's name by default)",
     )
-    p.add_argument(
-        "--action-space",
-        default=None,
-        metavar="JSON",
-        help="replace fields of the checkpoint's action space for this run, e.g. "
+    action_space: str | None = option(
+        None,
+        help="JSON: replace fields of the checkpoint's action space for this run, e.g. "
         '\'{"scale": [0.01, 0.01, 0.01, 1.0], "hold": [null, null, null, -1.0]}\' '
         "(fields: kinds, state_source, scale, low, high, hold, gain)",
     )
-    p.add_argument(
-        "--methods",
-        "--modes",
-        dest="methods",
-        nargs="*",
-        default=None,
-        help="default: sync naive vlash (+ the head's method with --corrector). Valid: "
-        + _methods.describe(EVAL_METHODS),
+    methods: tuple[str, ...] | None = option(
+        None,
+        help="alias --modes; default: sync naive vlash (+ the head's method with "
+        "--corrector). Valid: " + _methods.describe(EVAL_METHODS),
     )
-    p.add_argument("--delays", nargs="*", type=int, default=list(DELAYS))
-    p.add_argument("--horizons", nargs="*", type=int, default=[])
-    p.add_argument("--horizon-delay", type=int, default=1)
-    p.add_argument("--n", type=int, default=20, help="episodes per point (one vector env)")
-    p.add_argument(
-        "--max-steps", type=int, default=None, help="default: the env's max_episode_steps, else 500"
-    )
-    p.add_argument("--state-key", default=None)
-    p.add_argument("--env-state-key", nargs="*", default=None)
-    p.add_argument("--task", default=None, help="language instruction handed to the policy")
-    p.add_argument("--success", default=None, help="module:fn, fn(info) -> success")
-    p.add_argument(
-        "--metric",
-        default=None,
+    delays: tuple[int, ...] = DELAYS  # inference delays Δ in control steps
+    horizons: tuple[int, ...] = ()  # execution horizons K of the horizon panel
+    horizon_delay: int = 1  # Δ of the horizon panel
+    n: int = 20  # episodes per point (one vector env)
+    max_steps: int | None = None  # default: the env's max_episode_steps, else 500
+    state_key: str | None = None  # the observation key of the robot state
+    env_state_key: tuple[str, ...] | None = None  # observation keys of the environment state
+    task: str | None = None  # language instruction handed to the policy
+    success: str | None = None  # module:fn, fn(info) -> success
+    metric: str | None = option(
+        None,
         help="module:fn, fn(info) -> float: a metric of yours, its mean at episodes' last step",
     )
-    p.add_argument(
-        "--estimator",
-        default=None,
-        help="module:fn, a roll-forward fn(state, pending, observation) -> state",
+    estimator: str | None = option(
+        None, help="module:fn, a roll-forward fn(state, pending, observation) -> state"
     )
-    p.add_argument(
-        "--corrector",
-        default=None,
+    corrector: str | None = option(
+        None,
         help="an A2C2 head (vlash train a2c2) for --policy: the head of the A2C2 methods "
         "(given alone, it adds the one of its mode)",
     )
-    p.add_argument("--out", default="outputs/eval")
-    p.add_argument("--json", default=None)
-    p.add_argument("--seed", type=int, default=0)
-    cfg = p.parse_args(argv)
+    out: str = "outputs/eval"  # where eval.{csv,json,png} go
+    json: str | None = None  # also write the JSON here
+    seed: int = 0  # env seed of every point (the same for every method)
+
+
+PROG = "vlash eval"
+ALIASES = {"import": "imports", "modes": "methods"}
+
+
+def main(argv: list[str] | None = None) -> int:
+    argv = list(sys.argv[1:] if argv is None else argv)
+    if {"-h", "--help"} & set(argv):
+        with contextlib.suppress(SystemExit):
+            parse(GymEvalConfig, argv, prog=PROG, aliases=ALIASES)
+        print("\n" + lerobot_grammar_help())  # LeRobot's import only for help
+        raise SystemExit(0)
+    cfg = parse(GymEvalConfig, argv, prog=PROG, aliases=ALIASES)
+    if not cfg.env or not cfg.policy:
+        raise usage_error(PROG, "--env and --policy are required")
     from vlash.policies import pretrained
 
     try:
@@ -324,6 +317,7 @@ def main(argv: list[str] | None = None) -> int:
             _methods.method(name, EVAL_METHODS)
         if cfg.n < 1 or any(d < 0 for d in cfg.delays):
             raise ValueError("--n must be >= 1 and delays >= 0")
+        chosen = list(cfg.methods or ("sync", "naive", "vlash"))
         head = None
         if cfg.corrector:
             from vlash.policies import a2c2
@@ -336,11 +330,9 @@ def main(argv: list[str] | None = None) -> int:
                     f"{cfg.corrector} is a head for mode {head.meta.mode}; no A2C2 method "
                     f"runs that mode (methods with a head: {own})"
                 )
-            cfg.methods = cfg.methods or ["sync", "naive", "vlash"]
-            if not any(_methods.METHODS[n].corrector for n in cfg.methods):
-                cfg.methods.append(mine[0])
-        cfg.methods = cfg.methods or ["sync", "naive", "vlash"]
-        for name in cfg.methods:
+            if not any(_methods.METHODS[n].corrector for n in chosen):
+                chosen.append(mine[0])
+        for name in chosen:
             m = _methods.METHODS[name]
             if m.corrector and head is None:
                 raise ValueError(f"method {name} needs an A2C2 head: --corrector DIR")
@@ -349,8 +341,8 @@ def main(argv: list[str] | None = None) -> int:
                     f"method {name} runs mode {m.mode}; {cfg.corrector} was trained for "
                     f"{head.meta.mode}"
                 )
-        make_env = env_factory(cfg.env, json.loads(cfg.env_kwargs), cfg.imports)
-        named = checkpoint_names(cfg.policy)
+        make_env = env_factory(cfg.env, json.loads(cfg.env_kwargs), list(cfg.imports))
+        named = checkpoint_names(list(cfg.policy))
         if len(named) > 1 and head is not None:
             raise ValueError("--corrector goes with one --policy (a head is trained on one base)")
         loaded = {label: pretrained.load(path) for label, path in named.items()}
@@ -362,7 +354,7 @@ def main(argv: list[str] | None = None) -> int:
                 label: _respaced(policy, ckpt_meta, changes)
                 for label, (policy, ckpt_meta) in loaded.items()
             }
-        modes = {_methods.METHODS[n].mode for n in cfg.methods}
+        modes = {_methods.METHODS[n].mode for n in chosen}
         for label, (policy, _) in loaded.items():
             if modes & {"rtc"} and not policy.supports_rtc:
                 raise ValueError(f"{named[label]} does not support rtc (guided sampling)")
@@ -370,7 +362,7 @@ def main(argv: list[str] | None = None) -> int:
         if len(horizons) > 1:
             raise ValueError(f"the checkpoints have different chunk sizes {sorted(horizons)}")
         meta = next(iter(loaded.values()))[1]
-        grid = points(cfg.methods, cfg.delays, cfg.horizons, cfg.horizon_delay, meta.horizon)
+        grid = points(chosen, list(cfg.delays), list(cfg.horizons), cfg.horizon_delay, meta.horizon)
         success_fn = resolve_callable(cfg.success) if cfg.success else None
         metric_fn = resolve_callable(cfg.metric) if cfg.metric else None
         estimator = resolve_callable(cfg.estimator) if cfg.estimator else None
@@ -379,10 +371,10 @@ def main(argv: list[str] | None = None) -> int:
         max_steps = cfg.max_steps or getattr(spec, "max_episode_steps", None) or 500
         probe.close()
     except (ValueError, FileNotFoundError, ImportError) as e:
-        p.error(str(e))
+        raise usage_error(PROG, str(e)) from None
     robot_kw: dict[str, Any] = {
         "state_key": cfg.state_key,
-        "env_state_key": cfg.env_state_key,
+        "env_state_key": list(cfg.env_state_key) if cfg.env_state_key else None,
         "task": cfg.task,
         "success_fn": success_fn,
         "metric_fn": metric_fn,
@@ -444,7 +436,9 @@ def main(argv: list[str] | None = None) -> int:
         w = csv.DictWriter(f, fieldnames=keys, extrasaction="ignore")
         w.writeheader()
         w.writerows(everything)
-    panels = dict(delays=cfg.delays, horizon_delay=cfg.horizon_delay, max_horizon=meta.horizon)
+    panels: dict[str, Any] = dict(
+        delays=list(cfg.delays), horizon_delay=cfg.horizon_delay, max_horizon=meta.horizon
+    )
     png = _report.plot(
         everything,
         out / "eval.png",
@@ -456,7 +450,12 @@ def main(argv: list[str] | None = None) -> int:
     )
     env_steps = sum(r["env_steps"] for r in results)
     payload = {
-        "config": {**vars(cfg), "max_steps": max_steps, "H": meta.horizon},
+        "config": {
+            **dataclasses.asdict(cfg),
+            "methods": chosen,
+            "max_steps": max_steps,
+            "H": meta.horizon,
+        },
         "checkpoint": meta.to_dict(),
         "checkpoints": {
             label: {"path": named[label], **m.to_dict()} for label, (_, m) in loaded.items()

@@ -19,10 +19,8 @@ episodes of each point as mp4 (LeRobot's `write_video`), like lerobot-eval.
 
 from __future__ import annotations
 
-import argparse
 import dataclasses
 import math
-import tempfile
 import time
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass
@@ -31,6 +29,7 @@ from typing import Any
 
 import numpy as np
 
+from vlash.cli_args import usage_error
 from vlash.core import features as _features
 from vlash.core.action_space import ActionSpace
 from vlash.report import machine, table, write_json
@@ -131,24 +130,6 @@ class LeRobotEnvRobot(GymRobot):
 
 
 # ---- configuration ---------------------------------------------------------------------
-
-
-def parse_env(args: list[str], config: Mapping[str, Any] | None = None) -> Any:
-    """LeRobot's EnvConfig from ``--env.type=... --env.<field>=...`` (draccus, as lerobot-eval
-    parses it) over an optional ``env:`` mapping of a YAML config."""
-    import draccus
-    import yaml
-    from lerobot.envs.configs import EnvConfig
-
-    args_cls = dataclasses.make_dataclass("EnvArgs", [("env", EnvConfig)])
-    if config is None and not any(a.startswith("--env.type") for a in args):
-        raise ValueError("--env.type is required (a LeRobot EnvConfig: pusht, aloha, libero, ...)")
-    with tempfile.TemporaryDirectory() as tmp:
-        path = None
-        if config is not None:
-            path = Path(tmp) / "env.yaml"
-            path.write_text(yaml.safe_dump({"env": dict(config)}))
-        return draccus.parse(args_cls, config_path=path, args=args, prog="vlash eval").env
 
 
 def action_space_of(spec: Mapping[str, Any], action_dim: int, state_dim: int) -> ActionSpace:
@@ -364,54 +345,7 @@ def fixed_k_plot(
 # ---- command ---------------------------------------------------------------------------
 
 
-def _parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(prog="vlash eval", description=__doc__.splitlines()[0])
-    p.add_argument("--config", default=None, help="YAML: env (an EnvConfig) + any flag below")
-    p.add_argument("--policy.path", dest="policy_path", default=None)
-    p.add_argument("--policy.device", dest="policy_device", default=None)
-    p.add_argument(
-        "--methods",
-        "--modes",
-        dest="modes",
-        nargs="*",
-        default=None,
-        help=f"registry methods (vlash.runtime.methods), of {list(_methods_here())}",
-    )
-    p.add_argument("--delays", nargs="*", type=int, default=None)
-    p.add_argument("--execution_horizon", "--execution-horizon", type=int, default=None)
-    p.add_argument("--horizons", nargs="*", type=int, default=None)
-    p.add_argument("--horizon_delay", "--horizon-delay", type=int, default=None)
-    p.add_argument("--n_episodes", "--n", dest="n_episodes", type=int, default=None)
-    p.add_argument("--batch_size", "--batch-size", type=int, default=None)
-    p.add_argument("--max_steps", "--max-steps", type=int, default=None)
-    p.add_argument("--estimator", default=None, help="module:fn roll-forward")
-    p.add_argument("--videos", type=int, default=None, help="episodes rendered per point")
-    p.add_argument("--out", default=None)
-    p.add_argument("--json", default=None)
-    p.add_argument("--seed", type=int, default=None)
-    return p
-
-
-DEFAULTS: dict[str, Any] = {
-    "modes": ["sync", "naive", "vlash"],
-    "delays": list(DELAYS),
-    "execution_horizon": None,
-    "horizons": [],
-    "horizon_delay": 1,
-    "n_episodes": 10,
-    "batch_size": 10,
-    "max_steps": None,
-    "estimator": None,
-    "videos": 0,
-    "out": "outputs/eval",
-    "json": None,
-    "seed": 1000,
-    "policy_path": None,
-    "policy_device": None,
-    "action_space": None,
-}
-"""Flags and their defaults; a YAML config (`--config`) sets any of them (policy.path as
-policy_path; action_space: a mapping for `action_space_of`), the command line wins."""
+PROG = "vlash eval"
 
 
 @dataclass
@@ -424,32 +358,30 @@ class EvalSetup:
 
 
 def parse(argv: list[str]) -> EvalSetup:
-    """The command line (and its --config YAML) -> the EnvConfig + the settings."""
-    import yaml
+    """The command line (and its --config_path YAML, alias --config) -> the EnvConfig + the
+    settings (`lerobot_eval_config.LeRobotEvalConfig`'s fields; the policy's as
+    policy_path / policy_device, the methods as modes). ValueError says what is missing."""
+    from vlash.cli_args import parse as parse_args
+    from vlash.evaluate.lerobot_eval_config import ALIASES, LeRobotEvalConfig
 
-    p = _parser()
-    ns, rest = p.parse_known_args(argv)
-    config: dict[str, Any] = {}
-    if ns.config:
-        config = dict(yaml.safe_load(Path(ns.config).read_text()) or {})
-    env_section = config.pop("env", None)
-    unknown = sorted(set(config) - set(DEFAULTS) - {"policy"})
-    if unknown:
-        raise ValueError(f"{ns.config}: unknown key(s) {unknown}; valid: env, {sorted(DEFAULTS)}")
-    policy = config.pop("policy", None) or {}
-    config.setdefault("policy_path", policy.get("path"))
-    config.setdefault("policy_device", policy.get("device"))
-    settings = {**DEFAULTS, **{k: v for k, v in config.items() if v is not None}}
-    settings.update({k: v for k, v in vars(ns).items() if v is not None and k != "config"})
-    bad = [a for a in rest if not a.startswith("--env.")]
-    if bad:
-        raise ValueError(f"unrecognized arguments: {bad}")
-    env = parse_env(rest, env_section)
-    for name in settings["modes"]:
+    cfg = parse_args(LeRobotEvalConfig, argv, prog=PROG, aliases=ALIASES)
+    if cfg.env is None:
+        raise ValueError("--env.type is required (a LeRobot EnvConfig: pusht, aloha, libero, ...)")
+    for name in cfg.methods:
         _methods.method(name, _methods_here())
-    if settings["n_episodes"] < 1 or any(d < 0 for d in settings["delays"]):
+    if cfg.n_episodes < 1 or any(d < 0 for d in cfg.delays):
         raise ValueError("--n_episodes must be >= 1 and delays >= 0")
-    return EvalSetup(env, settings)
+    settings = {
+        f.name: list(v) if isinstance(v := getattr(cfg, f.name), tuple) else v
+        for f in dataclasses.fields(cfg)
+        if f.name not in ("env", "policy", "methods")
+    }
+    settings |= {
+        "modes": list(cfg.methods),
+        "policy_path": cfg.policy.path,
+        "policy_device": cfg.policy.device,
+    }
+    return EvalSetup(cfg.env, settings)
 
 
 def load_policy(settings: Mapping[str, Any]) -> tuple[Any, Any]:
@@ -488,7 +420,7 @@ def main(argv: list[str] | None = None) -> int:
     try:
         setup = parse(argv)
     except (ValueError, FileNotFoundError) as e:
-        _parser().error(str(e))
+        raise usage_error(PROG, str(e)) from None
     cfg = setup.settings
     from lerobot.envs.factory import make_env, make_env_pre_post_processors
 
@@ -508,7 +440,7 @@ def main(argv: list[str] | None = None) -> int:
         )
         estimator = gym_eval.resolve_callable(cfg["estimator"]) if cfg["estimator"] else None
     except (ValueError, FileNotFoundError, ImportError) as e:
-        _parser().error(str(e))
+        raise usage_error(PROG, str(e)) from None
     policy_cfg = getattr(getattr(policy, "policy", None), "config", None)
     processors = make_env_pre_post_processors(setup.env, policy_cfg)
     batch = min(cfg["batch_size"], cfg["n_episodes"])
