@@ -9,7 +9,6 @@ same paths with
 
 from __future__ import annotations
 
-import argparse
 import json
 import math
 import os
@@ -18,10 +17,13 @@ import posixpath
 import re
 import tempfile
 from collections.abc import Mapping, Sequence
+from dataclasses import dataclass
 from pathlib import Path, PurePath
-from typing import Any
+from typing import Any, Literal
 
 import numpy as np
+
+from vlash.cli_args import option, parse, usage_error
 
 
 def fmt(v: Any, digits: int = 3) -> str:
@@ -260,16 +262,21 @@ def make_portable(path: str | Path) -> bool:
     return True
 
 
-def main(argv: Sequence[str] | None = None) -> int:
-    ap = argparse.ArgumentParser(
-        prog="python -m vlash.report",
-        description="Results files: `portable FILE...` rewrites each with its machine paths "
-        "made portable, by the rule `write_json` writes with (vlash.report.portable_path).",
+@dataclass(frozen=True)
+class ReportConfig:
+    """Results files: `portable FILE...` rewrites each with its machine paths made portable."""
+
+    command: Literal["portable"] = option(
+        help="portable: rewrite results files with portable paths, in place"
     )
-    sub = ap.add_subparsers(dest="command", required=True)
-    p = sub.add_parser("portable", help="rewrite results files with portable paths, in place")
-    p.add_argument("files", nargs="+", type=Path)
-    args = ap.parse_args(argv)
+    files: tuple[Path, ...] = option(help="the results files (JSON or JSONL)")
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    prog = "python -m vlash.report"
+    args = parse(ReportConfig, argv, prog=prog, positional=("command", "files"))
+    if not args.files:
+        raise usage_error(prog, "portable: name at least one results file")
     for file in args.files:
         print(f"{file}: {'rewritten' if make_portable(file) else 'unchanged'}")
     return 0

@@ -12,10 +12,12 @@ docs/benchmarks/methods.md shows this output (the `methods_study` table of
 
 from __future__ import annotations
 
-import argparse
 import json
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
+
+from vlash.cli_args import parse, usage_error
 
 STUDY_D_MAX = {8: 4, 16: 8, 32: 12}
 """chunk size H -> the study's d_max (vlash.bench.delays.STUDY, kept here so rendering a
@@ -271,29 +273,39 @@ def merge(payloads: list[dict[str, Any]], names: list[str]) -> dict[str, Any]:
     return out
 
 
+@dataclass(frozen=True)
+class MethodsReportConfig:
+    """Markdown tables of a `vlash bench delays` sweep JSON."""
+
+    json: str  # a vlash bench delays JSON
+
+
+@dataclass(frozen=True)
+class MethodsMergeConfig:
+    """One study file from the sweeps of one run per chunk size."""
+
+    inputs: tuple[str, ...]  # vlash bench delays JSONs
+    out: str  # the merged study JSON
+
+
 def main(argv: list[str] | None = None) -> int:
     import sys
 
     argv = sys.argv[1:] if argv is None else argv
     prog = "python -m vlash.bench.methods_report"
     if argv[:1] == ["merge"]:
-        p = argparse.ArgumentParser(
-            prog=f"{prog} merge", description=(merge.__doc__ or "").splitlines()[0]
-        )
-        p.add_argument("inputs", nargs="+", help="vlash bench delays JSONs")
-        p.add_argument("--out", required=True)
-        args = p.parse_args(argv[1:])
-        payloads = [json.loads(Path(f).read_text()) for f in args.inputs]
+        m = parse(MethodsMergeConfig, argv[1:], prog=f"{prog} merge", positional=("inputs",))
+        if not m.inputs:
+            raise usage_error(f"{prog} merge", "name at least one vlash bench delays JSON")
+        payloads = [json.loads(Path(f).read_text()) for f in m.inputs]
         try:
-            merged = merge(payloads, [Path(f).name for f in args.inputs])
+            merged = merge(payloads, [Path(f).name for f in m.inputs])
         except ValueError as e:
-            p.error(str(e))
-        Path(args.out).write_text(json.dumps(merged, indent=1, allow_nan=False) + "\n")
-        print(f"{len(merged['results'])} rows -> {args.out}")
+            raise usage_error(f"{prog} merge", str(e)) from None
+        Path(m.out).write_text(json.dumps(merged, indent=1, allow_nan=False) + "\n")
+        print(f"{len(merged['results'])} rows -> {m.out}")
         return 0
-    p = argparse.ArgumentParser(prog=prog, description=(__doc__ or "").splitlines()[0])
-    p.add_argument("json", help="a vlash bench delays JSON")
-    args = p.parse_args(argv)
+    args = parse(MethodsReportConfig, argv, prog=prog, positional=("json",))
     print(tables(json.loads(Path(args.json).read_text())), end="")
     return 0
 

@@ -28,15 +28,16 @@ apart (`stopped_before_a_check`).
 
 from __future__ import annotations
 
-import argparse
 import dataclasses
 import time
 from collections.abc import Iterator
+from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
 from tqdm import tqdm
 
+from vlash.cli_args import parse, usage_error
 from vlash.core.action_space import ActionSpace
 from vlash.report import machine, table, write_json
 from vlash.runtime.monitor import MonitorConfig, RollForwardMonitor
@@ -251,22 +252,36 @@ def summarize(runs: list[dict[str, Any]]) -> list[dict[str, Any]]:
     return out
 
 
+@dataclass(frozen=True)
+class MonitorBenchConfig:
+    """The roll-forward monitor's false-alarm and detection rates, per monitor rule."""
+
+    tasks: tuple[str, ...] = ("goalie", "catch", "balance")  # vlash.sim.tasks tasks
+    suites: tuple[str, ...] = ("kinematic", "dynamics")  # sim suites
+    action_kinds: tuple[str, ...] = ("delta", "absolute")  # action kinds
+    delays: tuple[int, ...] = (1, 2, 4)  # the Δ values, in ticks
+    sessions: int = 4  # robot sessions per case
+    episodes: int = 8  # episodes per session
+    quick: bool = False  # goalie, 1 session, Δ 1 and 4
+    json: str | None = None  # write results here
+
+
 def main(argv: list[str] | None = None) -> int:
-    p = argparse.ArgumentParser(prog="python -m vlash.bench.monitor", description=__doc__)
-    p.add_argument("--tasks", nargs="+", default=["goalie", "catch", "balance"])
-    p.add_argument("--suites", nargs="+", default=["kinematic", "dynamics"])
-    p.add_argument("--action-kinds", nargs="+", default=["delta", "absolute"])
-    p.add_argument("--delays", nargs="+", type=int, default=[1, 2, 4])
-    p.add_argument("--sessions", type=int, default=4, help="robot sessions per case")
-    p.add_argument("--episodes", type=int, default=8, help="episodes per session")
-    p.add_argument("--quick", action="store_true", help="goalie, 1 session, Δ 1 and 4")
-    p.add_argument("--json", default=None)
-    args = p.parse_args(argv)
+    prog = "python -m vlash.bench.monitor"
+    args = parse(MonitorBenchConfig, argv, prog=prog)
+    for name in ("tasks", "suites", "action_kinds", "delays"):
+        if not getattr(args, name):
+            raise usage_error(prog, f"--{name}: expected at least one argument")
     if args.quick:
-        args.tasks, args.sessions, args.delays = ["goalie"], 1, [1, 4]
+        args = dataclasses.replace(args, tasks=("goalie",), sessions=1, delays=(1, 4))
     t0 = time.perf_counter()
     runs = measure(
-        args.tasks, args.suites, args.action_kinds, args.delays, args.sessions, args.episodes
+        list(args.tasks),
+        list(args.suites),
+        list(args.action_kinds),
+        list(args.delays),
+        args.sessions,
+        args.episodes,
     )
     summary = summarize(runs)
     wall = time.perf_counter() - t0
@@ -283,7 +298,11 @@ def main(argv: list[str] | None = None) -> int:
         write_json(
             args.json,
             {
-                "config": {**vars(args), "wrong": WRONG, "action_noise": ACTION_NOISE},
+                "config": {
+                    **dataclasses.asdict(args),
+                    "wrong": WRONG,
+                    "action_noise": ACTION_NOISE,
+                },
                 "rules": {k: dataclasses.asdict(v) for k, v in RULES.items()},
                 "machine": machine(),
                 "wall_s": wall,

@@ -17,11 +17,13 @@ rolling forward at all for a dim that moves):
 
 from __future__ import annotations
 
-import argparse
+import dataclasses
+from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
 
+from vlash.cli_args import parse
 from vlash.report import machine, table, write_json
 
 
@@ -55,20 +57,24 @@ def measure(
     }
 
 
+@dataclass(frozen=True)
+class RollforwardErrorConfig:
+    """How far VLASH's roll-forward is from where the arm really is, per state dim."""
+
+    tasks: tuple[str, ...] = ("goalie", "balance", "catch")  # vlash.sim.tasks tasks
+    suite: str = "dynamics"  # the sim suite (kinematic, dynamics)
+    action_kind: str = "absolute"  # delta or absolute
+    delays: tuple[int, ...] = (1, 2, 4)  # the Δ values, in ticks
+    episodes: int = 128  # expert demos per task
+    action_noise: float = 0.1  # noise on the expert's actions
+    json: str | None = None  # write results here
+
+
 def main(argv: list[str] | None = None) -> int:
-    p = argparse.ArgumentParser(
-        prog="python -m vlash.bench.rollforward_error", description=__doc__.splitlines()[0]
-    )
-    p.add_argument("--tasks", nargs="*", default=["goalie", "balance", "catch"])
-    p.add_argument("--suite", default="dynamics")
-    p.add_argument("--action-kind", default="absolute")
-    p.add_argument("--delays", nargs="*", type=int, default=[1, 2, 4])
-    p.add_argument("--episodes", type=int, default=128)
-    p.add_argument("--action-noise", type=float, default=0.1)
-    p.add_argument("--json", default=None)
-    args = p.parse_args(argv)
+    args = parse(RollforwardErrorConfig, argv, prog="python -m vlash.bench.rollforward_error")
+    delays = list(args.delays)
     rows = [
-        measure(t, args.suite, args.action_kind, args.delays, args.episodes, args.action_noise)
+        measure(t, args.suite, args.action_kind, delays, args.episodes, args.action_noise)
         for t in args.tasks
     ]
     names = ["q1", "q2", "q1_dot", "q2_dot"] if args.suite == "dynamics" else ["q1", "q2"]
@@ -87,7 +93,12 @@ def main(argv: list[str] | None = None) -> int:
     if args.json:
         write_json(
             args.json,
-            {"config": vars(args), "machine": machine(), "state_dims": names, "results": rows},
+            {
+                "config": dataclasses.asdict(args),
+                "machine": machine(),
+                "state_dims": names,
+                "results": rows,
+            },
         )
     return 0
 

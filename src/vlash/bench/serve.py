@@ -19,7 +19,6 @@ small_vla, which restarts in about a second). Every process started here is ende
 
 from __future__ import annotations
 
-import argparse
 import json
 import os
 import signal
@@ -28,11 +27,13 @@ import sys
 import tempfile
 import threading
 import time
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
+from vlash.cli_args import parse
 from vlash.report import machine, write_json
 from vlash.runtime import wire
 from vlash.runtime.lifetime import kill_with_parent
@@ -148,14 +149,28 @@ def build_checkpoint(directory: Path) -> Path:
 # ---- the server process -----------------------------------------------------------------
 
 
+@dataclass(frozen=True)
+class ServeProcConfig:
+    """Hidden `_serve`: one checkpoint served by vlash's PolicyServer, for the benchmark."""
+
+    ckpt: str  # the checkpoint directory (vlash or LeRobot)
+    port: int = 0  # 0: any free port (printed as `PORT P`)
+    model_ms: float = 0.0  # pad every chunk to this many ms when > 0
+
+
+@dataclass(frozen=True)
+class OpenpiServeProcConfig:
+    """Hidden `_serve_openpi`: one checkpoint behind openpi's WebsocketPolicyServer."""
+
+    ckpt: str  # the checkpoint directory (vlash or LeRobot)
+    port: int  # the port to listen on
+    model_ms: float = 0.0  # pad every chunk to this many ms when > 0
+
+
 def serve_main(argv: list[str]) -> int:
     """Hidden: ``_serve --ckpt DIR --port P --model_ms M``: the checkpoint (vlash or LeRobot,
     loaded as `vlash serve` loads it: `vlash.policies.serving`) served, padded to M ms per chunk when M > 0."""
-    ap = argparse.ArgumentParser()
-    ap.add_argument("--ckpt", required=True)
-    ap.add_argument("--port", type=int, default=0)
-    ap.add_argument("--model_ms", type=float, default=0.0)
-    a = ap.parse_args(argv)
+    a = parse(ServeProcConfig, argv, prog="vlash bench serve _serve")
     import torch
 
     from vlash.policies import serving
@@ -186,11 +201,7 @@ def openpi_serve_main(argv: list[str]) -> int:
     openpi's own `WebsocketPolicyServer` (PyPI's openpi-server, its code unchanged), so the
     robot side talks to a stock openpi server; the policy adapter maps openpi's unbatched
     keys to the model's and back, and is timed by openpi's server (``infer_ms``)."""
-    ap = argparse.ArgumentParser()
-    ap.add_argument("--ckpt", required=True)
-    ap.add_argument("--port", type=int, required=True)
-    ap.add_argument("--model_ms", type=float, default=0.0)
-    a = ap.parse_args(argv)
+    a = parse(OpenpiServeProcConfig, argv, prog="vlash bench serve _serve_openpi")
     import torch
     from openpi_client import base_policy
     from openpi_server.websocket_policy_server import (
@@ -963,29 +974,29 @@ def plot(payload: dict[str, Any], path: str | Path) -> Path:
     return save_figure(fig, path)
 
 
+@dataclass(frozen=True)
+class ServeBenchConfig:
+    """`vlash bench serve`: remote inference on loopback, vlash's beside LeRobot's gRPC stack."""
+
+    quick: bool = False  # 8 s runs, the 224 px camera only, shorter load/attack/kill runs
+    json: str | None = None  # write results here (and a PNG beside it)
+    plot_only: str | None = None  # redraw JSON's PNG (beside it) from it and run nothing
+    model_ms: float = 55.0  # the small_vla stand-in's pad
+    no_lerobot: bool = False  # report LeRobot's anchor results
+    # run only vlash's remote run (224 px, the anchor's SmolVLA where usable) and write its
+    # per-request observation-to-action times here: a latency trace for `vlash bench delays
+    # --latency-models trace` (vlash.sim.latency)
+    trace: str | None = None
+    duration: float | None = None  # seconds per run
+
+
 def main(argv: list[str] | None = None) -> int:
     argv = list(sys.argv[1:] if argv is None else argv)
     if argv and argv[0] == "_serve":
         return serve_main(argv[1:])
     if argv and argv[0] == "_serve_openpi":
         return openpi_serve_main(argv[1:])
-    ap = argparse.ArgumentParser(prog="vlash bench serve")
-    ap.add_argument("--quick", action="store_true")
-    ap.add_argument("--json", default=None, help="write results here (and a PNG beside it)")
-    ap.add_argument("--plot-only", metavar="JSON", default=None,
-                    help="redraw JSON's PNG (beside it) from it and run nothing")  # fmt: skip
-    ap.add_argument("--model_ms", type=float, default=55.0, help="the small_vla stand-in's pad")
-    ap.add_argument("--no_lerobot", action="store_true", help="report LeRobot's anchor results")
-    ap.add_argument(
-        "--trace",
-        metavar="JSON",
-        default=None,
-        help="run only vlash's remote run (224 px, the anchor's SmolVLA where usable) and write "
-        "its per-request observation-to-action times here: a latency trace for `vlash bench "
-        "delays --latency-models trace` (vlash.sim.latency)",
-    )
-    ap.add_argument("--duration", type=float, default=None, help="seconds per run")
-    a = ap.parse_args(argv)
+    a = parse(ServeBenchConfig, argv, prog="vlash bench serve")
     if a.trace:
         return record_trace(Path(a.trace), a.duration or 30.0, a.model_ms)
     if a.plot_only:

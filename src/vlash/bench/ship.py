@@ -8,11 +8,12 @@ paths). The shipped sets in `src/vlash/assets/` are made with it:
 
 from __future__ import annotations
 
-import argparse
 import json
 import shutil
+from dataclasses import dataclass
 from pathlib import Path
 
+from vlash.cli_args import parse, usage_error
 from vlash.policies import a2c2, pretrained
 
 
@@ -50,17 +51,21 @@ def ship(src: str | Path, dst: str | Path) -> list[Path]:
     return shipped
 
 
+@dataclass(frozen=True)
+class ShipConfig:
+    """Copy a tree of trained checkpoints and A2C2 heads into a shippable one."""
+
+    src: str  # a tree written by vlash.bench.delays_train (--out)
+    dst: str  # where the loadable copy goes
+
+
 def main(argv: list[str] | None = None) -> int:
-    p = argparse.ArgumentParser(
-        prog="python -m vlash.bench.ship", description=(__doc__ or "").splitlines()[0]
-    )
-    p.add_argument("src", help="a tree written by vlash.bench.delays_train (--out)")
-    p.add_argument("dst", help="where the loadable copy goes")
-    args = p.parse_args(argv)
+    prog = "python -m vlash.bench.ship"
+    args = parse(ShipConfig, argv, prog=prog, positional=("src", "dst"))
     try:
         shipped = ship(args.src, args.dst)
     except ValueError as e:
-        p.error(str(e))
+        raise usage_error(prog, str(e)) from None
     size = sum(f.stat().st_size for d in shipped for f in d.iterdir())
     print(f"shipped {len(shipped)} directories, {size / 1e6:.1f} MB -> {args.dst}")
     return 0

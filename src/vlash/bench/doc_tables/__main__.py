@@ -2,18 +2,24 @@
 
 from __future__ import annotations
 
-import argparse
 import sys
+from dataclasses import dataclass
 from pathlib import Path
 
 from vlash.bench import doc_tables
+from vlash.cli_args import parse
+
+
+@dataclass(frozen=True)
+class DocTablesConfig:
+    """Regenerate the docs' generated tables from docs/results (or, with --check, compare)."""
+
+    check: bool = False  # change nothing; exit 1 on any difference
+    root: Path = Path(".")  # the repository root
 
 
 def main(argv: list[str] | None = None) -> int:
-    ap = argparse.ArgumentParser(prog="python -m vlash.bench.doc_tables", description=__doc__)
-    ap.add_argument("--check", action="store_true", help="change nothing; exit 1 on any difference")
-    ap.add_argument("--root", type=Path, default=Path("."), help="the repository root")
-    args = ap.parse_args(argv)
+    args = parse(DocTablesConfig, argv, prog="python -m vlash.bench.doc_tables")
     results = args.root / "docs" / "results"
     if not args.check:
         for page in doc_tables.pages(args.root):
