@@ -39,3 +39,18 @@ def test_env_needs_kinds_and_a_command_range():
         calibration.main(["--env", "gym_pusht/PushT-v0"])
     with pytest.raises(SystemExit):
         calibration.main(["--env", "gym_pusht/PushT-v0", "--kinds", "absolute,absolute"])
+
+
+@pytest.mark.parametrize("argv", [[], ["--repo_id=a/b", "--env=gym_pusht/PushT-v0"]])
+def test_exactly_one_of_a_dataset_or_an_env(argv, capsys):
+    with pytest.raises(SystemExit) as e:
+        calibration.main(argv)
+    assert e.value.code == 2 and "exactly one of --repo_id" in capsys.readouterr().err
+
+
+def test_import_is_repeatable_and_env_kwargs_is_json():
+    from vlash.cli_args import parse
+
+    argv = ["--env", "x", "--import", "a", "--import=b", "--env-kwargs", '{"obs_type": "s"}']
+    cfg = parse(calibration.CalibrationConfig, calibration._merge_imports(argv), prog="t")
+    assert cfg.imports == ("a", "b") and cfg.env_kwargs == {"obs_type": "s"}

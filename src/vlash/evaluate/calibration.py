@@ -1,17 +1,17 @@
 """Roll-forward calibration of a LeRobotDataset: which state estimator predicts s_{t+Δ}, with
 numbers (`vlash.core.calibrate`), and the `vlash train` flags of the fitted action space.
 
-    python -m vlash.evaluate.calibration --repo-id ORG/NAME [--root DIR] \\
+    python -m vlash.evaluate.calibration --repo_id ORG/NAME [--root DIR] \\
         --kinds delta,delta,delta,effort [--low -1 --high 1] [--scale 0.01,,,] \\
         [--delays 1 2 4] [--json FILE]
 
 or on a rollout of a gymnasium env instead of a dataset: one episode of step commands (a
-command drawn uniformly per dim from ``--command-range`` (default: ``--low``/``--high``), held
+command drawn uniformly per dim from ``--command_range`` (default: ``--low``/``--high``), held
 ``--hold`` steps), e.g. LeRobot's PushT, whose PD controller lags its absolute targets:
 
     python -m vlash.evaluate.calibration --env gym_pusht/PushT-v0 \\
-        --env-kwargs '{"obs_type": "environment_state_agent_pos"}' --kinds absolute,absolute \\
-        --low 0 --high 512 --command-range 100 400 --steps 300 --hold 10 [--json FILE]
+        --env_kwargs '{"obs_type": "environment_state_agent_pos"}' --kinds absolute,absolute \\
+        --low 0 --high 512 --command_range 100 400 --steps 300 --hold 10 [--json FILE]
 
 A known scale (``--scale``: one value, or one per dim, empty = fit) is kept instead of
 fitted; an effort dim's hold value (the gripper at rest) is printed with the flags.
@@ -19,13 +19,14 @@ fitted; an effort dim's hold value (the gripper at rest) is printed with the fla
 
 from __future__ import annotations
 
-import argparse
-import json
 import math
-from typing import Any
+import sys
+from dataclasses import dataclass, field
+from typing import Any, cast
 
 import numpy as np
 
+from vlash.cli_args import parse, usage_error
 from vlash.core.action_space import ActionSpace, DimKind
 from vlash.core.calibrate import Calibration, calibrate
 from vlash.report import table, write_json
@@ -119,46 +120,65 @@ def train_flags(cal: Calibration) -> list[str]:
     return flags
 
 
+PROG = "python -m vlash.evaluate.calibration"
+
+
+@dataclass(frozen=True)
+class CalibrationConfig:
+    """Roll-forward calibration of a LeRobotDataset (or a gymnasium env's rollout)."""
+
+    repo_id: str | None = None  # a LeRobotDataset (this or --env)
+    env: str | None = None  # a gymnasium env id (or module:factory) to roll out instead
+    root: str | None = None  # the dataset's local root
+    imports: tuple[str, ...] = ()  # --env: modules to import first (--import MODULE, repeatable)
+    env_kwargs: dict[str, Any] = field(default_factory=dict)  # JSON, for --env
+    steps: int = 300  # --env: rollout length
+    hold: int = 10  # --env: steps each command is held
+    # --env: the commands' range, LOW HIGH (when unset: --low / --high)
+    command_range: tuple[float, float] | None = None
+    seed: int = 0  # --env: reset and command seed
+    kinds: str | None = None  # per action dim, comma-separated
+    action_kind: str = "delta"  # every dim, when --kinds is absent
+    low: str | None = None  # clip bound(s), one or one per dim
+    high: str | None = None  # clip bound(s), one or one per dim
+    # known state units per action unit: one value, or one per dim (empty: fit it)
+    scale: str | None = None
+    delays: tuple[int, ...] = (1, 2, 4)  # the Δs to calibrate at
+    json: str | None = None  # write the results here
+
+
+def _merge_imports(argv: list[str]) -> list[str]:
+    """argparse's repeatable `--import MODULE` (the field is `imports`: `import` is a
+    keyword) and any `--imports` as one `--imports=[...]`."""
+    out, modules, seen, i = [], [], False, 0
+    while i < len(argv):
+        tok = argv[i]
+        i += 1
+        name, eq, value = tok.partition("=")
+        if name not in ("--import", "--imports"):
+            out.append(tok)
+            continue
+        seen = True
+        if eq:
+            modules += [m for m in value.strip("[]").split(",") if m]
+        while not eq and i < len(argv) and not argv[i].startswith("--"):
+            modules.append(argv[i])
+            i += 1
+    return out + [f"--imports=[{','.join(modules)}]"] if seen else out
+
+
 def main(argv: list[str] | None = None) -> int:
-    p = argparse.ArgumentParser(
-        prog="python -m vlash.evaluate.calibration", description=__doc__.splitlines()[0]
-    )
-    src = p.add_mutually_exclusive_group(required=True)
-    src.add_argument("--repo-id", help="a LeRobotDataset")
-    src.add_argument("--env", help="a gymnasium env id (or module:factory) to roll out instead")
-    p.add_argument("--root", default=None)
-    p.add_argument("--import", dest="imports", action="append", default=[], metavar="MODULE")
-    p.add_argument("--env-kwargs", default="{}", help="JSON, for --env")
-    p.add_argument("--steps", type=int, default=300, help="--env: rollout length")
-    p.add_argument("--hold", type=int, default=10, help="--env: steps each command is held")
-    p.add_argument(
-        "--command-range",
-        nargs=2,
-        type=float,
-        default=None,
-        metavar=("LOW", "HIGH"),
-        help="--env: the commands' range (default: --low / --high)",
-    )
-    p.add_argument("--seed", type=int, default=0, help="--env: reset and command seed")
-    p.add_argument("--kinds", default=None, help="per action dim, comma-separated")
-    p.add_argument("--action-kind", default="delta", help="every dim, when --kinds is absent")
-    p.add_argument("--low", default=None, help="clip bound(s), one or one per dim")
-    p.add_argument("--high", default=None)
-    p.add_argument(
-        "--scale",
-        default=None,
-        help="known state units per action unit: one value, or one per dim (empty: fit it)",
-    )
-    p.add_argument("--delays", nargs="*", type=int, default=[1, 2, 4])
-    p.add_argument("--json", default=None)
-    cfg = p.parse_args(argv)
+    argv = list(sys.argv[1:] if argv is None else argv)
+    cfg = parse(CalibrationConfig, _merge_imports(argv), prog=PROG)
+    if (cfg.repo_id is None) == (cfg.env is None):
+        raise usage_error(PROG, "give exactly one of --repo_id (a dataset) or --env (an env)")
     env_info: dict[str, Any] | None = None
-    if cfg.repo_id:
+    if cfg.repo_id is not None:
         states, actions = dataset_episodes(cfg.repo_id, cfg.root)
         source_name = cfg.repo_id
-    else:
+    elif cfg.env is not None:
         if not cfg.kinds:
-            p.error("--env needs --kinds (one per action dim)")
+            raise usage_error(PROG, "--env needs --kinds (one per action dim)")
         n = len(cfg.kinds.split(","))
         lo, hi = (
             ((cfg.command_range[0],) * n, (cfg.command_range[1],) * n)
@@ -166,14 +186,21 @@ def main(argv: list[str] | None = None) -> int:
             else (_floats(cfg.low, n), _floats(cfg.high, n))
         )
         if lo is None or hi is None:
-            p.error("--env needs --command-range, or --low and --high")
+            raise usage_error(PROG, "--env needs --command_range, or --low and --high")
         states, actions = step_command_rollout(
-            cfg.env, json.loads(cfg.env_kwargs), cfg.imports, cfg.steps, cfg.hold, lo, hi, cfg.seed
+            cfg.env,
+            dict(cfg.env_kwargs),
+            list(cfg.imports),
+            cfg.steps,
+            cfg.hold,
+            lo,
+            hi,
+            cfg.seed,
         )
         source_name = f"{cfg.env} ({len(states[0])} steps, a command held {cfg.hold} steps)"
         env_info = {
             "id": cfg.env,
-            "kwargs": json.loads(cfg.env_kwargs),
+            "kwargs": dict(cfg.env_kwargs),
             "steps": len(states[0]),
             "hold": cfg.hold,
             "command_low": list(lo),
@@ -181,18 +208,22 @@ def main(argv: list[str] | None = None) -> int:
             "seed": cfg.seed,
         }
     s_dim, a_dim = states[0].shape[1], actions[0].shape[1]
-    kinds: tuple[DimKind, ...] = tuple(
-        cfg.kinds.split(",") if cfg.kinds else [cfg.action_kind] * a_dim
+    kinds = cast(
+        tuple[DimKind, ...], tuple(cfg.kinds.split(",") if cfg.kinds else [cfg.action_kind] * a_dim)
     )
     if len(kinds) != a_dim:
-        p.error(f"--kinds has {len(kinds)} entries, the dataset's actions have {a_dim} dims")
+        raise usage_error(
+            PROG, f"--kinds has {len(kinds)} entries, the dataset's actions have {a_dim} dims"
+        )
     source = tuple(i if i < a_dim and kinds[i] != "effort" else None for i in range(s_dim))
     space = ActionSpace(kinds, s_dim, source).with_units(
         low=_floats(cfg.low, a_dim), high=_floats(cfg.high, a_dim)
     )
     known = _known_scale(cfg.scale, a_dim)
     if known is not None and len(known) != a_dim:
-        p.error(f"--scale has {len(known)} entries, the dataset's actions have {a_dim} dims")
+        raise usage_error(
+            PROG, f"--scale has {len(known)} entries, the dataset's actions have {a_dim} dims"
+        )
     cal = calibrate(states, actions, space, delays=cfg.delays, known_scale=known)
     rows: list[dict[str, Any]] = []
     for d in cfg.delays:
@@ -219,7 +250,7 @@ def main(argv: list[str] | None = None) -> int:
                 "dataset": cfg.repo_id,
                 "env": env_info,
                 "kinds": list(kinds),
-                "delays": cfg.delays,
+                "delays": list(cfg.delays),
                 "dims": cal.dims,
                 "rows": rows,
                 "scale": cal.scale,

@@ -7,15 +7,16 @@ it) and one training step (loss, backward, AdamW) at the configs' size and batch
 
 from __future__ import annotations
 
-import argparse
 import os
 import time
 from collections.abc import Callable
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 import torch
 
+from vlash.cli_args import parse
 from vlash.core import flow
 from vlash.report import machine, write_json
 
@@ -36,16 +37,19 @@ def _median_ms(fn: Callable[[], object], rounds: int = 15, calls: int = 40) -> f
     return float(np.median(meds)) * 1e3
 
 
+@dataclass(frozen=True)
+class SpeedConfig:
+    """The flow policy's cost on one CPU thread: batch-1 inference and one training step."""
+
+    checkpoint: str = str(SHIPPED)  # the flow checkpoint to time
+    batch: int = 256  # training batch
+    json: str | None = None  # write the results here
+
+
 def main(argv: list[str] | None = None) -> int:
     from vlash.policies import pretrained
 
-    p = argparse.ArgumentParser(
-        prog="python -m vlash.evaluate.speed", description=__doc__.splitlines()[0]
-    )
-    p.add_argument("--checkpoint", default=str(SHIPPED))
-    p.add_argument("--batch", type=int, default=256, help="training batch")
-    p.add_argument("--json", default=None)
-    cfg = p.parse_args(argv)
+    cfg = parse(SpeedConfig, argv, prog="python -m vlash.evaluate.speed")
     load_before = os.getloadavg()
     torch.set_num_threads(1)
     policy, _ = pretrained.load(cfg.checkpoint)

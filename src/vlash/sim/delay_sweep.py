@@ -1,7 +1,7 @@
 """How the scripted experts degrade with inference delay: the ceiling of each method.
 
-    python -m vlash.sim.delay_sweep --num-envs 1024 --disturbance 0.25 [--json FILE]
-    python -m vlash.sim.delay_sweep --suite dynamics --action-noise 0.1 --simulator ...
+    python -m vlash.sim.delay_sweep --num_envs 1024 --disturbance 0.25 [--json FILE]
+    python -m vlash.sim.delay_sweep --suite dynamics --action_noise 0.1 --simulator ...
 
 For each task and action kind, run by the runtime engine under the simulated clock
 (`vlash.sim.evaluate`), with the benchmark's protocol (inference takes Δ ticks, K = max(Δ,1)
@@ -21,7 +21,7 @@ actions per chunk):
                  monitor's rms error / rms motion of the joint positions (0 exact, 1 as
                  wrong as not rolling forward)
 
---suite picks the arm model (kinematic | dynamics, `vlash.sim.arm`), --action-noise the
+--suite picks the arm model (kinematic | dynamics, `vlash.sim.arm`), --action_noise the
 env's noise on every command (PI's protocol: 0.1; units in `vlash.sim.tasks.base`),
 --experts the number of expert variants (env b runs variant b % N).
 
@@ -31,10 +31,13 @@ world's unpredictable part. It sets the disturbance level of `vlash bench delays
 
 from __future__ import annotations
 
-import argparse
+import dataclasses
 import logging
 import time
+from dataclasses import dataclass
+from typing import Any
 
+from vlash.cli_args import option, parse
 from vlash.report import machine, write_json
 from vlash.runtime.timeline import rollforward_relative_error
 from vlash.sim import tasks as _tasks
@@ -101,31 +104,39 @@ def sweep(
     return row
 
 
+@dataclass(frozen=True)
+class DelaySweepConfig:
+    """How the scripted experts degrade with inference delay: the ceiling of each method."""
+
+    num_envs: int = 1024  # environments per task and action kind
+    seed: int = 0  # the tasks' seed
+    disturbance: float = 1.0  # the tasks' disturbance level
+    tasks: tuple[str, ...] = option(
+        tuple(sorted(_tasks.TASKS)),
+        help=f"the tasks to sweep (valid: {' '.join(sorted(_tasks.TASKS))})",
+    )
+    kinds: tuple[ActionKind, ...] = ("delta", "absolute")  # the action kinds to sweep
+    suite: Suite = "kinematic"  # the arm model (vlash.sim.arm)
+    action_noise: float = 0.0  # the env's noise on every command (PI's protocol: 0.1)
+    experts: int = 1  # expert variants (env b runs variant b mod N)
+    simulator: bool = False  # add vsim<Δ>: vlash with a simulator copy
+    json: str | None = None  # write the results here
+
+
 def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--num-envs", type=int, default=1024)
-    parser.add_argument("--seed", type=int, default=0)
-    parser.add_argument("--disturbance", type=float, default=1.0)
-    parser.add_argument("--tasks", nargs="*", default=sorted(_tasks.TASKS))
-    parser.add_argument(
-        "--kinds", nargs="*", default=["delta", "absolute"], choices=["delta", "absolute"]
-    )
-    parser.add_argument("--suite", default="kinematic", choices=list(_tasks.SUITES))
-    parser.add_argument("--action-noise", type=float, default=0.0)
-    parser.add_argument("--experts", type=int, default=1)
-    parser.add_argument(
-        "--simulator", action="store_true", help="add vsim<Δ>: vlash with a simulator copy"
-    )
-    parser.add_argument("--json", default=None)
-    args = parser.parse_args(argv)
+    args = parse(DelaySweepConfig, argv, prog="python -m vlash.sim.delay_sweep")
     # the analytic roll-forward is knowingly approximate under dynamics: its error is measured
     # (rf_* columns), not warned about on every run
     logging.getLogger("vlash.runtime.monitor").setLevel(logging.ERROR)
     for name in args.tasks:
         _tasks.task_classes(name)
     header: list[str] = []
-    rows = []
-    tags = {"suite": args.suite, "action_noise": args.action_noise, "experts": args.experts}
+    rows: list[dict[str, Any]] = []
+    tags: dict[str, Any] = {
+        "suite": args.suite,
+        "action_noise": args.action_noise,
+        "experts": args.experts,
+    }
     for kind in args.kinds:
         for name in args.tasks:
             start = time.perf_counter()
@@ -152,7 +163,7 @@ def main(argv: list[str] | None = None) -> int:
         rows.append({"task": "mean", "kind": kind, **tags, **means})
         print(f"{'mean':14s} {kind:8s} " + " ".join(f"{means[h]:7.3f}" for h in header))
     if args.json:
-        config = {k: v for k, v in vars(args).items() if k != "json"}
+        config = {k: v for k, v in dataclasses.asdict(args).items() if k != "json"}
         write_json(args.json, {"config": config, "machine": machine(), "results": rows})
     return 0
 

@@ -17,7 +17,6 @@ dataset kind).
 
 from __future__ import annotations
 
-import argparse
 import dataclasses
 import json
 from dataclasses import dataclass
@@ -26,6 +25,7 @@ from typing import TYPE_CHECKING, Any, Literal
 
 import numpy as np
 
+from vlash.cli_args import option, parse, usage_error
 from vlash.core import features as _features
 from vlash.data.offsets import Trajectory
 from vlash.sim import image_obs as _image_obs
@@ -249,23 +249,33 @@ def write_demos(repo_id: str, root: str | Path, cfg: DemoDatasetConfig = DemoDat
     return dataset
 
 
-def main() -> None:
-    parser = argparse.ArgumentParser(
-        description="Write scripted-expert demos (LeRobotDataset v3.0)."
-    )
-    parser.add_argument("--task", default="goalie", choices=sorted(_tasks.TASKS))
-    parser.add_argument("--action-kind", default="delta", choices=["delta", "absolute"])
-    parser.add_argument("--episodes", type=int, default=100)
-    parser.add_argument("--num-envs", type=int, default=64)
-    parser.add_argument("--seed", type=int, default=0)
-    parser.add_argument("--disturbance", type=float, default=1.0)
-    parser.add_argument("--images", action="store_true")
-    parser.add_argument("--suite", default="kinematic", choices=list(_tasks.SUITES))
-    parser.add_argument("--action-noise", type=float, default=0.0)
-    parser.add_argument("--experts", type=int, default=1)
-    parser.add_argument("--repo-id", default=None)
-    parser.add_argument("--root", required=True)
-    args = parser.parse_args()
+PROG = "python -m vlash.sim.demos"
+
+
+@dataclass(frozen=True)
+class DemosConfig:
+    """Write scripted-expert demos (LeRobotDataset v3.0)."""
+
+    root: str  # the dataset's directory (required)
+    task: str = option("goalie", help=f"the task (valid: {' '.join(sorted(_tasks.TASKS))})")
+    action_kind: ActionKind = "delta"  # the expert's action kind
+    episodes: int = 100  # episodes to record
+    num_envs: int = 64  # environments rolled out together per batch
+    seed: int = 0  # the tasks' seed
+    disturbance: float = 1.0  # the tasks' disturbance level
+    images: bool = False  # record observation.images.top too
+    suite: Suite = "kinematic"  # the arm model (vlash.sim.arm)
+    action_noise: float = 0.0  # the env's noise on every command
+    experts: int = 1  # expert variants (env b runs variant b mod N)
+    repo_id: str | None = None  # the dataset's repo id (when unset: vlash/sim_TASK_KIND)
+
+
+def main(argv: list[str] | None = None) -> None:
+    args = parse(DemosConfig, argv, prog=PROG)
+    if args.task not in _tasks.TASKS:
+        raise usage_error(
+            PROG, f"--task: {args.task!r} is not one of {' '.join(sorted(_tasks.TASKS))}"
+        )
     cfg = DemoDatasetConfig(
         task=args.task,
         action_kind=args.action_kind,

@@ -21,15 +21,16 @@ instruction, nothing else. Fine-tuning then starts from these weights
 
 from __future__ import annotations
 
-import argparse
 import time
 from collections.abc import Callable
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 import torch
 from torch import Tensor, nn
 
+from vlash.cli_args import parse
 from vlash.core.images import to_float_images
 from vlash.policies.small_vla import ENCODER_PREFIXES, SmallVLA, SmallVLAConfig
 
@@ -145,18 +146,23 @@ def pretrain(
     return {k: v for k, v in state.items() if k.startswith(ENCODER_PREFIXES)}, errors
 
 
+@dataclass(frozen=True)
+class EncoderPretrainConfig:
+    """Pre-train the small VLA's keypoint image encoder on simulator labels."""
+
+    out: Path  # safetensors file to write (required)
+    tasks: str = "pick_place,stack,sort"  # the tasks whose frames it trains on, comma-separated
+    rollouts: int = 2  # expert rollouts per task
+    envs: int = 32  # environments per rollout
+    every: int = 3  # keep every n-th tick
+    steps: int = 2000  # training steps
+    image_size: int = 48  # the camera's side, in pixels
+    keypoints: int = 16  # spatial-softmax keypoints
+    seed: int = 0  # rollout and training seed
+
+
 def main(argv: list[str] | None = None) -> int:
-    p = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    p.add_argument("--out", type=Path, required=True, help="safetensors file to write")
-    p.add_argument("--tasks", default="pick_place,stack,sort")
-    p.add_argument("--rollouts", type=int, default=2, help="expert rollouts per task")
-    p.add_argument("--envs", type=int, default=32)
-    p.add_argument("--every", type=int, default=3, help="keep every n-th tick")
-    p.add_argument("--steps", type=int, default=2000)
-    p.add_argument("--image-size", type=int, default=48)
-    p.add_argument("--keypoints", type=int, default=16)
-    p.add_argument("--seed", type=int, default=0)
-    a = p.parse_args(argv)
+    a = parse(EncoderPretrainConfig, argv, prog="python -m vlash.sim.manip.encoder_pretrain")
     from safetensors.torch import save_file
 
     t0 = time.perf_counter()

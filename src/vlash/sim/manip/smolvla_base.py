@@ -7,7 +7,7 @@ normalization from the demos' statistics, LeRobot's tokenizer step) around a sma
 written locally (`vlash.policies.local_smolvlm`, shape `MANIP_SMOLVLM`) with random weights,
 every part trainable (`freeze_vision_encoder` and `train_expert_only` off).
 
-The stand-in for the VLM's pre-training: `--vision-steps N` first trains the vision tower and
+The stand-in for the VLM's pre-training: `--vision_steps N` first trains the vision tower and
 connector (the image tokens SmolVLA reads) to regress every cube's and pad's position from
 the camera, on scripted-expert frames (`encoder_pretrain.fit_positions`, the small VLA's
 recipe). From random weights, behaviour cloning on these demos does not learn to find the
@@ -25,16 +25,17 @@ the checkpoints to the working directory they were written from: run from the re
 root, as every manipulation command does.
 
     python -m vlash.sim.manip.smolvla_base --dataset outputs/manip/dataset \
-        --out outputs/manip/smolvla_base --vision-steps 1000
+        --out outputs/manip/smolvla_base --vision_steps 1000
 """
 
 from __future__ import annotations
 
-import argparse
 import time
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+from vlash.cli_args import parse
 from vlash.policies.local_smolvlm import SmolVLMShape, write_smolvlm
 from vlash.sim.manip.tasks import IMAGE_KEY, ManipConfig
 
@@ -147,16 +148,20 @@ def pretrain_vision(
         policy.train(was_training)
 
 
+@dataclass(frozen=True)
+class SmolvlaBaseConfig:
+    """Write a from-scratch LeRobot SmolVLA for the manipulation suite (a LeRobot checkpoint)."""
+
+    dataset: Path = Path("outputs/manip/dataset")  # the manipulation demos (normalization stats)
+    out: Path = Path("outputs/manip/smolvla_base")  # the checkpoint directory to write
+    seed: int = 0  # weights and rollout seed
+    vision_steps: int = 1000  # vision pre-training steps on object positions (0: none)
+    rollouts: int = 2  # expert rollouts per task, for frames
+    envs: int = 32  # environments per rollout, for frames
+
+
 def main(argv: list[str] | None = None) -> int:
-    p = argparse.ArgumentParser(prog="python -m vlash.sim.manip.smolvla_base", description=__doc__.split("\n")[0])  # fmt: skip
-    p.add_argument("--dataset", type=Path, default=Path("outputs/manip/dataset"))
-    p.add_argument("--out", type=Path, default=Path("outputs/manip/smolvla_base"))
-    p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--vision-steps", type=int, default=1000,
-                   help="vision pre-training steps on object positions (0: none)")  # fmt: skip
-    p.add_argument("--rollouts", type=int, default=2, help="expert rollouts per task, for frames")
-    p.add_argument("--envs", type=int, default=32)
-    a = p.parse_args(argv)
+    a = parse(SmolvlaBaseConfig, argv, prog="python -m vlash.sim.manip.smolvla_base")
     t0 = time.perf_counter()
     frames = None
     if a.vision_steps > 0:
