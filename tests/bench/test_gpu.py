@@ -123,3 +123,13 @@ def test_tiny_run_writes_every_field(tmp_path):
             < entry["training"]["full"]["trainable_params"]
         )
     assert "pi05" in gpu.table(r)
+
+
+def test_models_option_takes_the_comma_list_and_rejects_unknown_names(capsys):
+    """--models pi05,smolvla (as before); an unknown name is a usage error now, exit 2."""
+    cfg, path = gpu.parse_args(["--tiny", "--models", "smolvla", "--budget-s", "5"])
+    assert (cfg.models, cfg.device, cfg.budget_s, path) == (("smolvla",), "cpu", 5.0, None)
+    assert gpu.parse_args(["--models=pi05, smolvla"])[0].models == ("pi05", "smolvla")
+    with pytest.raises(SystemExit) as e:
+        gpu.parse_args(["--models", "pi0"])
+    assert e.value.code == 2 and "pi0" in capsys.readouterr().err

@@ -78,3 +78,13 @@ def test_shipped_small_vla_image_configs_match_the_bench_configs(task, variant):
     assert cfg == image_train.train_config(task, variant)
     assert cfg.policy.type == "small_vla" and cfg.dataset.sim.observation == "image"
     assert cfg.dataset.max_offset == image_train.VARIANTS[variant]
+
+
+def test_command_line_variants_are_the_trained_ones(capsys):
+    """The CLI's choices are VARIANTS; another name exits 2 before anything trains."""
+    from typing import get_args
+
+    assert get_args(image_train.Variant) == tuple(image_train.VARIANTS)
+    with pytest.raises(SystemExit) as e:
+        image_train.main(["--tasks", "goalie", "--variants", "rtc_train"])
+    assert e.value.code == 2 and "rtc_train" in capsys.readouterr().err

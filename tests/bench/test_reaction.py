@@ -209,3 +209,17 @@ def test_plot_draws_the_shipped_json(tmp_path):
     payload = json.loads((root / "docs/results/bench_reaction.json").read_text())
     out = reaction.plot(payload, tmp_path / "r.png")
     assert out.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n" and out.stat().st_size > 10_000
+
+
+def test_plot_only_redraws_alone_in_either_spelling(tmp_path, capsys):
+    """--plot-only JSON (or --plot_only=JSON) redraws the PNG beside the JSON and runs nothing;
+    with any other option it is a usage error (exit 2)."""
+    root = Path(__file__).resolve().parents[2]
+    src = tmp_path / "r.json"
+    src.write_text((root / "docs/results/bench_reaction.json").read_text())
+    for argv in (["--plot-only", str(src)], [f"--plot_only={src}"]):
+        assert reaction.main(argv) == 0
+        assert src.with_suffix(".png").read_bytes()[:4] == b"\x89PNG"
+    with pytest.raises(SystemExit) as e:
+        reaction.main(["--plot-only", str(src), "--quick"])
+    assert e.value.code == 2 and "takes no other option" in capsys.readouterr().err

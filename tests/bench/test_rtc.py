@@ -24,3 +24,12 @@ def test_bench_rtc_writes_every_field(tmp_path, capsys):
         err = m["prefix_abs_err"]
         assert max(err["exact_soft"], err["exact_hard"], err["lerobot"]) < err["sync"]
     assert "exact/lerobot" in capsys.readouterr().out
+
+
+def test_models_option_takes_the_comma_list_and_rejects_unknown_names(capsys):
+    cfg, path = rtc.parse_args(["--models", "pi0,smolvla", "--execution-horizon", "10"])
+    assert (cfg.models, cfg.execution_horizon, cfg.device) == (("pi0", "smolvla"), 10, "cpu")
+    assert path is None
+    with pytest.raises(SystemExit) as e:
+        rtc.parse_args(["--models", "pi0,bogus"])
+    assert e.value.code == 2 and "bogus" in capsys.readouterr().err

@@ -34,14 +34,14 @@ recorded in the checkpoint (SimTaskMeta). An existing checkpoint is reused unles
 
 from __future__ import annotations
 
-import argparse
 import dataclasses
 import json
 import shutil
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any, Literal, get_args
 
+from vlash.cli_args import option, parse, usage_error
 from vlash.policies import pretrained as _pretrained
 from vlash.sim import tasks as _tasks
 from vlash.training import trainer as _trainer
@@ -336,10 +336,10 @@ def train_one(
 
 
 def train_grid(
-    parser: argparse.ArgumentParser,
+    prog: str,
     train: Callable[..., Path],
-    tasks: list[str],
-    variants: list[str],
+    tasks: Sequence[str],
+    variants: Sequence[str],
     out: str | Path,
     *,
     force: bool,
@@ -348,77 +348,70 @@ def train_grid(
 ) -> dict[str, Any]:
     """The training CLIs' loop (this one and `vlash.bench.image_train`): `train(task, variant,
     out, force=, **settings)` for every task x variant; a cached checkpoint of other demos is
-    a parser error. Returns each checkpoint's training record keyed by `label(path)`."""
+    a usage error of `prog` (exit status 2). Returns each checkpoint's training record keyed
+    by `label(path)`."""
     summary: dict[str, Any] = {}
     for name in tasks:
         for v in variants:
             try:
                 path = train(name, v, out, force=force, **settings)
             except ValueError as e:  # a cached checkpoint of other demo settings
-                parser.error(str(e))
+                raise usage_error(prog, str(e)) from None
             training = _pretrained.read_meta(path).training
             summary[label(path)] = dataclasses.asdict(training) if training else None
     return summary
 
 
+PROG = "python -m vlash.bench.delays_train"
+
+
+@dataclasses.dataclass(frozen=True)
+class DelaysTrainConfig:
+    """Train the flow-mixer checkpoints that `vlash bench delays` evaluates (a cache)."""
+
+    tasks: tuple[str, ...] = tuple(sorted(_tasks.TASKS))  # tasks to train
+    variants: tuple[str, ...] = option(
+        tuple(VARIANTS), help=f"checkpoint variants; valid: {' '.join(VARIANTS)}"
+    )
+    out: str = DEFAULT_OUT  # checkpoint root (see checkpoint_dir)
+    episodes: int = 1024  # scripted-expert demo episodes per task
+    steps: int | None = option(
+        None, help=f"every variant's steps (default {DEFAULT_STEPS['plain']})"
+    )
+    # A2C2 heads to train after the checkpoints: a2c2 vlash_a2c2 rtc_train_a2c2 (each needs
+    # its base variant)
+    correctors: tuple[str, ...] = ()
+    corrector_steps: int = CORRECTOR_STEPS  # optimizer steps per A2C2 head
+    corrector_anchors: int = 16384  # chunk starts sampled per head
+    width: int = 48  # the mixer's width
+    channel_hidden: int = 128  # the mixer's channel-MLP hidden size
+    batch_size: int = 256  # samples per optimizer step
+    seed: int = 0  # training seed
+    disturbance: float = DISTURBANCE  # the demos' disturbance level
+    suite: Suite = "kinematic"  # arm model
+    action_kind: ActionKind = "delta"  # the demos' (and policy's) actions
+    action_noise: float = 0.0  # env action noise in the demos (PI's Kinetix protocol: 0.1)
+    experts: int = 1  # scripted-expert variants mixed
+    horizon: int = 8  # chunk size H
+    # d_max: the offsets' bound, training-time RTC's prefix bound and the A2C2 heads'
+    # simulated delays
+    max_offset: int = 4
+    force: bool = False  # retrain even where a checkpoint exists
+
+
 def main(argv: list[str] | None = None) -> int:
-    p = argparse.ArgumentParser(description=(__doc__ or "").splitlines()[0])
-    p.add_argument("--tasks", nargs="*", default=sorted(_tasks.TASKS))
-    p.add_argument("--variants", nargs="*", default=list(VARIANTS))
-    p.add_argument("--out", default=DEFAULT_OUT)
-    p.add_argument("--episodes", type=int, default=1024)
-    p.add_argument(
-        "--steps",
-        type=int,
-        default=None,
-        help=f"every variant's steps (default {DEFAULT_STEPS['plain']})",
-    )
-    p.add_argument(
-        "--correctors",
-        nargs="*",
-        default=[],
-        help="A2C2 heads to train after the checkpoints: a2c2 vlash_a2c2 rtc_train_a2c2 "
-        "(each needs its base variant)",
-    )
-    p.add_argument("--corrector-steps", type=int, default=CORRECTOR_STEPS)
-    p.add_argument(
-        "--corrector-anchors", type=int, default=16384, help="chunk starts sampled per head"
-    )
-    p.add_argument("--width", type=int, default=48)
-    p.add_argument("--channel-hidden", type=int, default=128)
-    p.add_argument("--batch-size", type=int, default=256)
-    p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--disturbance", type=float, default=DISTURBANCE)
-    p.add_argument("--suite", choices=SUITES, default="kinematic", help="arm model")
-    p.add_argument("--action-kind", choices=ACTION_KINDS, default="delta")
-    p.add_argument(
-        "--action-noise",
-        type=float,
-        default=0.0,
-        help="env action noise in the demos (PI's Kinetix protocol: 0.1)",
-    )
-    p.add_argument("--experts", type=int, default=1, help="scripted-expert variants mixed")
-    p.add_argument("--horizon", type=int, default=8, help="chunk size H")
-    p.add_argument(
-        "--max-offset",
-        type=int,
-        default=4,
-        help="d_max: the offsets' bound, training-time RTC's prefix bound and the A2C2 "
-        "heads' simulated delays",
-    )
-    p.add_argument("--force", action="store_true")
-    args = p.parse_args(argv)
+    args = parse(DelaysTrainConfig, argv, prog=PROG)
     for name in args.tasks:
         _tasks.task_classes(name)  # clear error listing the valid tasks
     for v in args.variants:
         if v not in VARIANTS:
-            p.error(f"unknown variant {v!r}; valid: {sorted(VARIANTS)}")
+            raise usage_error(PROG, f"unknown variant {v!r}; valid: {sorted(VARIANTS)}")
     if args.action_noise < 0 or args.experts < 1:
-        p.error("--action-noise must be >= 0 and --experts >= 1")
+        raise usage_error(PROG, "--action_noise must be >= 0 and --experts >= 1")
     if not 0 <= args.max_offset < args.horizon:
-        p.error(f"--max-offset must be in [0, --horizon), got {args.max_offset}")
+        raise usage_error(PROG, f"--max_offset must be in [0, --horizon), got {args.max_offset}")
     summary = train_grid(
-        p,
+        PROG,
         train_one,
         args.tasks,
         args.variants,
@@ -456,7 +449,7 @@ def main(argv: list[str] | None = None) -> int:
                     max_delay=args.max_offset,
                 )
             except ValueError as e:
-                p.error(str(e))
+                raise usage_error(PROG, str(e)) from None
             summary[path.name] = _a2c2_meta(path)
     print(json.dumps(summary, indent=2))
     return 0

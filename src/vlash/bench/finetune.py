@@ -16,19 +16,23 @@ block-sparse `packed_attention` used here scores 16 * (600^2 + 50 * 650) / (4 * 
 
 from __future__ import annotations
 
-import argparse
 import json
 import os
 import platform
 import statistics
 import time
 from dataclasses import asdict, dataclass, replace
+from typing import Literal
 
 import torch
 from tqdm import tqdm
 
+from vlash.cli_args import parse
 from vlash.core import features as _features
 from vlash.policies import small_vla as _small_vla
+
+Attention = Literal["packed", "mask"]
+"""`packed_attention` (block-sparse) or a dense masked attention."""
 
 
 @dataclass(frozen=True)
@@ -190,19 +194,24 @@ def format_table(result: dict) -> str:
     return "\n".join(lines)
 
 
+@dataclass(frozen=True)
+class FinetuneBenchConfig:
+    """`vlash bench finetune`: time per optimizer step, standard vs shared-observation fine-tuning."""
+
+    json: str | None = None  # write results to this JSON file
+    quick: bool = False  # narrower model, fewer repeats, Dmax 1..4
+    max_offset: int = 3  # Delta_max of the headline speed-up
+    batch: int = 4  # physical batch of the shared variant
+    width: int | None = None  # model width (default 256; 128 with --quick)
+    depth: int | None = None  # transformer blocks (default 2; 1 with --quick)
+    repeats: int | None = None  # timed repeats per variant (default 5; 3 with --quick)
+    attention: Attention = "packed"  # block-sparse packed or dense masked
+    threads: int | None = None  # torch threads (default: torch's)
+    table: tuple[int, ...] | None = None  # Dmax values of the table
+
+
 def parse_args(argv: list[str] | None) -> tuple[BenchConfig, str | None]:
-    p = argparse.ArgumentParser(prog="vlash bench finetune", description=__doc__.splitlines()[0])
-    p.add_argument("--json", dest="json_path", default=None, help="write results to this JSON file")
-    p.add_argument("--quick", action="store_true", help="narrower model, fewer repeats, Dmax 1..4")
-    p.add_argument("--max-offset", type=int, default=3)
-    p.add_argument("--batch", type=int, default=4, help="physical batch of the shared variant")
-    p.add_argument("--width", type=int, default=None)
-    p.add_argument("--depth", type=int, default=None)
-    p.add_argument("--repeats", type=int, default=None)
-    p.add_argument("--attention", choices=["packed", "mask"], default="packed")
-    p.add_argument("--threads", type=int, default=None)
-    p.add_argument("--table", type=int, nargs="+", default=None, help="Dmax values of the table")
-    a = p.parse_args(argv)
+    a = parse(FinetuneBenchConfig, argv, prog="vlash bench finetune")
     bc = BenchConfig(
         per_device_batch=a.batch, max_offset=a.max_offset, attention=a.attention, threads=a.threads
     )
@@ -213,9 +222,9 @@ def parse_args(argv: list[str] | None) -> tuple[BenchConfig, str | None]:
         width=a.width or bc.width,
         depth=a.depth or bc.depth,
         repeats=a.repeats or bc.repeats,
-        table_offsets=tuple(a.table) if a.table else bc.table_offsets,
+        table_offsets=a.table or bc.table_offsets,
     )
-    return bc, a.json_path
+    return bc, a.json
 
 
 def main(argv: list[str] | None = None) -> int:

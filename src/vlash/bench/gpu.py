@@ -20,7 +20,6 @@ from the published SmolVLM2-500M shapes (labelled as such in the JSON).
 
 from __future__ import annotations
 
-import argparse
 import contextlib
 import importlib
 import math
@@ -40,6 +39,7 @@ import torch
 from torch import Tensor, nn
 from tqdm import tqdm
 
+from vlash.cli_args import parse
 from vlash.core import features as _features
 from vlash.core import rtc as _rtc
 from vlash.data import offsets as _offsets
@@ -613,26 +613,32 @@ def table(result: dict[str, Any]) -> str:
     return "\n".join(lines)
 
 
+@dataclass(frozen=True)
+class GpuBenchConfig:
+    """`vlash bench gpu`: full-size pi0.5 / SmolVLA latency and fine-tuning step time on one GPU."""
+
+    json: str | None = None  # write all figures to this file
+    tiny: bool = False  # tiny local models on CPU (smoke test)
+    device: str | None = None  # torch device (default cuda; cpu with --tiny)
+    models: tuple[ModelName, ...] | None = None  # comma list of pi05,smolvla (default: both)
+    calls: int | None = None  # timed inference calls per method (default 100; 5 with --tiny)
+    no_compile: bool = False  # do not torch.compile the models
+    compile_mode: str | None = None  # torch.compile mode (default "default")
+    no_lora: bool = False  # skip LoRA fine-tuning
+    no_full: bool = False  # skip full fine-tuning
+    train_batch: int | None = None  # B: samples per step in shared mode (default 2)
+    # parts that would start after this many seconds are skipped (default 420; 110 with --tiny)
+    budget_s: float | None = None
+
+
 def parse_args(argv: list[str] | None) -> tuple[BenchConfig, str | None]:
-    p = argparse.ArgumentParser(prog="vlash bench gpu", description=(__doc__ or "").split("\n")[0])
-    p.add_argument("--json", default=None, help="write all figures to this file")
-    p.add_argument("--tiny", action="store_true", help="tiny local models on CPU (smoke test)")
-    p.add_argument("--device", default=None, help="torch device (default cuda; cpu with --tiny)")
-    p.add_argument("--models", default=None, help="comma list of pi05,smolvla")
-    p.add_argument("--calls", type=int, default=None)
-    p.add_argument("--no-compile", action="store_true")
-    p.add_argument("--compile-mode", default=None)
-    p.add_argument("--no-lora", action="store_true")
-    p.add_argument("--no-full", action="store_true", help="skip full fine-tuning")
-    p.add_argument("--train-batch", type=int, default=None)
-    p.add_argument("--budget-s", type=float, default=None)
-    a = p.parse_args(argv)
+    a = parse(GpuBenchConfig, argv, prog="vlash bench gpu")
     cfg = tiny_config() if a.tiny else BenchConfig()
     over: dict[str, Any] = {}
     if a.device:
         over["device"] = a.device
     if a.models:
-        over["models"] = tuple(m.strip() for m in a.models.split(","))
+        over["models"] = a.models
     for k in ("calls", "compile_mode", "train_batch", "budget_s"):
         if getattr(a, k) is not None:
             over[k] = getattr(a, k)

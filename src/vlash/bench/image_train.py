@@ -28,11 +28,13 @@ error). One torch thread. `image_task_config` is the task config to evaluate the
 
 from __future__ import annotations
 
-import argparse
 import json
+from dataclasses import dataclass
 from pathlib import Path
+from typing import Literal, get_args
 
 from vlash.bench import delays_train as _delays_train
+from vlash.cli_args import parse
 from vlash.sim import image_obs as _image_obs
 from vlash.sim import tasks as _tasks
 from vlash.training.config import (
@@ -45,6 +47,8 @@ from vlash.training.config import (
 
 VARIANTS = {"plain": 0, "offsets": 4}
 """variant -> max_offset used in training (as `vlash.bench.delays_train.VARIANTS`)."""
+Variant = Literal["plain", "offsets"]
+"""A name of VARIANTS (the command line's choices)."""
 DEFAULT_STEPS = 4000
 """Both variants (the offsets variant trains all 5 offsets of a frame in one step). Measured
 on whack-a-mole (one torch thread): plain 1,500 steps = 112 CPU-s, offsets 147 CPU-s, demo
@@ -176,26 +180,34 @@ def train_one(
     )
 
 
+PROG = "python -m vlash.bench.image_train"
+
+
+@dataclass(frozen=True)
+class ImageTrainConfig:
+    """Train the image-observation checkpoints that `vlash bench delays --observations image` evaluates."""
+
+    tasks: tuple[str, ...] = tuple(sorted(_tasks.TASKS))  # tasks to train
+    variants: tuple[Variant, ...] = get_args(Variant)  # checkpoint variants
+    out: str = _delays_train.DEFAULT_OUT  # checkpoint root (see checkpoint_dir)
+    episodes: int = DEFAULT_EPISODES  # scripted-expert demo episodes per task
+    steps: int = DEFAULT_STEPS  # optimizer steps per variant
+    image_size: int = _image_obs.IMAGE_SIZE  # rendered frame size (px)
+    width: int = 64  # the small VLA's width
+    seed: int = 0  # training seed
+    disturbance: float = _delays_train.DISTURBANCE  # the demos' disturbance level
+    suite: _delays_train.Suite = "kinematic"  # arm model
+    action_kind: _delays_train.ActionKind = "delta"  # the demos' (and policy's) actions
+    action_noise: float = 0.0  # env action noise in the demos
+    force: bool = False  # retrain even where a checkpoint exists
+
+
 def main(argv: list[str] | None = None) -> int:
-    p = argparse.ArgumentParser(description=(__doc__ or "").splitlines()[0])
-    p.add_argument("--tasks", nargs="*", default=sorted(_tasks.TASKS))
-    p.add_argument("--variants", nargs="*", default=list(VARIANTS), choices=list(VARIANTS))
-    p.add_argument("--out", default=_delays_train.DEFAULT_OUT)
-    p.add_argument("--episodes", type=int, default=DEFAULT_EPISODES)
-    p.add_argument("--steps", type=int, default=DEFAULT_STEPS)
-    p.add_argument("--image-size", type=int, default=_image_obs.IMAGE_SIZE)
-    p.add_argument("--width", type=int, default=64)
-    p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--disturbance", type=float, default=_delays_train.DISTURBANCE)
-    p.add_argument("--suite", choices=_delays_train.SUITES, default="kinematic")
-    p.add_argument("--action-kind", choices=_delays_train.ACTION_KINDS, default="delta")
-    p.add_argument("--action-noise", type=float, default=0.0)
-    p.add_argument("--force", action="store_true")
-    args = p.parse_args(argv)
+    args = parse(ImageTrainConfig, argv, prog=PROG)
     for name in args.tasks:
         _tasks.task_classes(name)  # clear error listing the valid tasks
     summary = _delays_train.train_grid(
-        p,
+        PROG,
         train_one,
         args.tasks,
         args.variants,

@@ -34,12 +34,10 @@ own preprocess / inference / postprocess -> first executed action), p50 / p99.
 
 from __future__ import annotations
 
-import argparse
 import dataclasses
 import json
 import math
 import os
-import sys
 import time
 from collections import Counter
 from collections.abc import Sequence
@@ -49,6 +47,7 @@ from typing import Any, Literal
 
 import numpy as np
 
+from vlash.cli_args import parse, usage_error
 from vlash.core.action_space import ActionSpace
 from vlash.report import machine, table, write_json
 from vlash.runtime.interfaces import ChunkPolicy, Episodic
@@ -739,28 +738,30 @@ def plot(payload: dict[str, Any], path: str | Path) -> Path:
     return save_figure(fig, path)
 
 
-def parse_args(argv: list[str] | None) -> tuple[BenchConfig, str | None]:
-    ap = argparse.ArgumentParser(prog="vlash bench reaction", description=__doc__.split("\n\n")[0])
-    ap.add_argument("--json", default=None, help="write results here (and a PNG beside it)")
-    ap.add_argument(
-        "--plot-only", metavar="JSON", help="alone: redraw JSON's PNG (beside it), run nothing"
-    )
-    ap.add_argument("--quick", action="store_true", help="6 s and 200 events per run")
-    ap.add_argument("--fps", type=float, default=50.0)
-    ap.add_argument("--execution-horizon", type=int, default=25)
-    ap.add_argument("--seconds", type=float, default=None, help="per run (default 20)")
-    ap.add_argument("--events", type=int, default=None, help="per run (default 600)")
-    ap.add_argument("--warmup-s", type=float, default=1.0, help="no events before this")
-    ap.add_argument(
-        "--latencies-ms", type=float, nargs="+", default=[23.2, 48.4], help="padded latencies"
-    )
-    ap.add_argument("--modes", nargs="+", default=list(MODES), choices=list(MODES))
-    ap.add_argument("--no-tiny-model", action="store_true", help="skip the small VLA runs")
-    ap.add_argument("--worker", choices=["thread", "process"], default="thread")
-    ap.add_argument("--seed", type=int, default=0)
-    args = ap.parse_args(argv)
-    if args.plot_only:  # main() handles it alone
-        ap.error("--plot-only JSON takes no other option")
+PROG = "vlash bench reaction"
+
+
+@dataclass(frozen=True)
+class ReactionBenchConfig:
+    """`vlash bench reaction`: the VLASH paper's reaction-speed table, measured instead of computed."""
+
+    json: str | None = None  # write results here (and a PNG beside it)
+    plot_only: str | None = None  # alone: redraw JSON's PNG (beside it), run nothing
+    quick: bool = False  # 6 s and 200 events per run
+    fps: float = 50.0  # control rate
+    execution_horizon: int = 25  # K: Sync executes K actions per chunk (D = K / fps); RTC's s
+    seconds: float | None = None  # per run (default 20)
+    events: int | None = None  # per run (default 600)
+    warmup_s: float = 1.0  # no events before this
+    latencies_ms: tuple[float, ...] = (23.2, 48.4)  # padded latencies
+    modes: tuple[ModeName, ...] = MODES  # modes to run
+    no_tiny_model: bool = False  # skip the small VLA runs
+    worker: WorkerKind = "thread"  # where background inference runs
+    seed: int = 0  # events' and models' seed
+
+
+def bench_config(args: ReactionBenchConfig) -> tuple[BenchConfig, str | None]:
+    """The run's BenchConfig and the JSON path from the command line's options."""
     seconds = args.seconds or (6.0 if args.quick else 20.0)
     events = args.events or (200 if args.quick else 600)
     cfg = BenchConfig(
@@ -769,8 +770,8 @@ def parse_args(argv: list[str] | None) -> tuple[BenchConfig, str | None]:
         seconds=seconds,
         events=events,
         warmup_s=args.warmup_s,
-        latencies_ms=tuple(args.latencies_ms),
-        modes=tuple(args.modes),
+        latencies_ms=args.latencies_ms,
+        modes=args.modes,
         tiny_model=not args.no_tiny_model,
         worker=args.worker,
         seed=args.seed,
@@ -779,13 +780,14 @@ def parse_args(argv: list[str] | None) -> tuple[BenchConfig, str | None]:
 
 
 def main(argv: list[str] | None = None) -> int:
-    args = list(sys.argv[1:] if argv is None else argv)
-    if args[:1] == ["--plot-only"]:  # --plot-only JSON: redraw JSON's PNG from it, run nothing
-        if len(args) != 2:
-            raise SystemExit("usage: vlash bench reaction --plot-only FILE.json")
-        print(plot(json.loads(Path(args[1]).read_text()), Path(args[1]).with_suffix(".png")))
+    args = parse(ReactionBenchConfig, argv, prog=PROG)
+    if args.plot_only:  # --plot_only JSON: redraw JSON's PNG from it, run nothing
+        if args != ReactionBenchConfig(plot_only=args.plot_only):
+            raise usage_error(PROG, "--plot_only JSON takes no other option")
+        path = Path(args.plot_only)
+        print(plot(json.loads(path.read_text()), path.with_suffix(".png")))
         return 0
-    cfg, json_path = parse_args(args)
+    cfg, json_path = bench_config(args)
     result = run(cfg)
     print(format_report(result))
     write_json(json_path, result)

@@ -16,7 +16,6 @@ observation, the previous chunk and the initial noise.
 
 from __future__ import annotations
 
-import argparse
 import copy
 import json
 import tempfile
@@ -29,6 +28,7 @@ from unittest import mock
 import torch
 
 from vlash.bench import gpu as _gpu
+from vlash.cli_args import parse
 from vlash.core import rtc as _rtc
 from vlash.policies import lerobot_rtc as _lrtc
 
@@ -189,22 +189,23 @@ def table(result: dict[str, Any]) -> str:
     return "\n".join(lines)
 
 
+@dataclass(frozen=True)
+class RTCBenchCLIConfig:
+    """`vlash bench rtc`: exact RTC vs Sync vs LeRobot's RTC on LeRobot flow policies."""
+
+    json: str | None = None  # write the figures to this file
+    models: tuple[ModelKind, ...] | None = None  # comma list of pi0,pi05,smolvla (default: all)
+    device: str | None = None  # torch device (default cpu)
+    calls: int | None = None  # timed calls per model and method (default 5)
+    delay: int | None = None  # d: the frozen prefix (default 5)
+    execution_horizon: int | None = None  # s: actions executed per chunk (default 25)
+
+
 def parse_args(argv: list[str] | None) -> tuple[RTCBenchConfig, str | None]:
-    p = argparse.ArgumentParser(prog="vlash bench rtc", description=(__doc__ or "").split("\n")[0])
-    p.add_argument("--json", default=None, help="write the figures to this file")
-    p.add_argument("--models", default=None, help="comma list of pi0,pi05,smolvla")
-    p.add_argument("--device", default=None)
-    p.add_argument("--calls", type=int, default=None)
-    p.add_argument("--delay", type=int, default=None)
-    p.add_argument("--execution-horizon", type=int, default=None)
-    a = p.parse_args(argv)
+    a = parse(RTCBenchCLIConfig, argv, prog="vlash bench rtc")
     over: dict[str, Any] = {}
     if a.models:
-        models = tuple(m.strip() for m in a.models.split(","))
-        bad = sorted(set(models) - {"pi0", "pi05", "smolvla"})
-        if bad:
-            p.error(f"unknown models {bad}; valid: pi0, pi05, smolvla")
-        over["models"] = models
+        over["models"] = a.models
     for key, value in (("device", a.device), ("calls", a.calls), ("delay", a.delay),
                        ("execution_horizon", a.execution_horizon)):  # fmt: skip
         if value is not None:
