@@ -50,18 +50,16 @@ def _bench(argv: list[str]) -> int:
 
 
 def _demo(argv: list[str]) -> int:
-    import draccus
+    from vlash.cli_args import parse
 
     if argv and argv[0] == "scripted":
         from vlash.demo import scripted
 
-        scripted.run(
-            draccus.parse(scripted.ScriptedDemoConfig, args=argv[1:], prog="vlash demo scripted")
-        )
+        scripted.run(parse(scripted.ScriptedDemoConfig, argv[1:], prog="vlash demo scripted"))
     else:
         from vlash.demo import flow
 
-        flow.run(draccus.parse(flow.FlowDemoConfig, args=argv, prog="vlash demo"))
+        flow.run(parse(flow.FlowDemoConfig, argv, prog="vlash demo"))
     return 0
 
 

@@ -652,8 +652,6 @@ def train(
     SmolVLA at out/smolvla_base, its vision tower pre-trained the same way
     (`vlash.sim.manip.smolvla_base`; vision_args: extra flags). Existing outputs are
     reused."""
-    import draccus
-
     from vlash.sim.manip import encoder_pretrain as _encoder_pretrain
     from vlash.sim.manip.dataset import record
     from vlash.sim.manip.expert import ExpertConfig
@@ -709,10 +707,10 @@ def train(
                 f"--save_every={steps}",
                 f"--optimizer.decay_steps={steps}",
             ]
-        cfg = draccus.parse(
+        cfg = parse(
             TrainConfig,
-            config_path=str(CONFIGS / f"{policy}_manip_{variant}.yaml"),
-            args=args,
+            [f"--config_path={CONFIGS / f'{policy}_manip_{variant}.yaml'}", *args],
+            prog="vlash bench manipulation --train",
         )
         t0 = time.perf_counter()
         res = trainer.train(cfg)

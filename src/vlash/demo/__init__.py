@@ -12,6 +12,12 @@ import dataclasses
 import typing
 from typing import Any, Literal
 
+ClockName = Literal["wall", "sim"]
+"""wall: real background inference; sim: inference takes exactly `sim_delay` ticks."""
+DemoWorker = Literal["process", "thread"]
+"""Where inference runs under the wall clock."""
+# named, not inline: draccus drops the help text of a field whose annotation has quotes
+
 
 def check_choices(cfg: Any) -> None:
     """Every field of the dataclass `cfg` typed `Literal[...]` (or a list of one) holds one of

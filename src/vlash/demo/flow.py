@@ -21,11 +21,12 @@ import dataclasses
 import math
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Literal
+from typing import Any
 
 import numpy as np
 
-from vlash.demo import check_choices
+from vlash.cli_args import option
+from vlash.demo import ClockName, DemoWorker, check_choices
 from vlash.report import machine, table, write_json
 from vlash.runtime.modes import MODES, PREFIX_MODES, ModeName
 
@@ -51,12 +52,14 @@ COLUMNS = [
 
 @dataclass
 class FlowDemoConfig:
-    modes: list[ModeName] = field(
-        default_factory=lambda: [m for m in MODES if m not in PREFIX_MODES]
-    )  # the prefix modes need a policy trained with training-time RTC
-    clock: Literal["wall", "sim"] = "wall"
+    modes: list[ModeName] = option(
+        [m for m in MODES if m not in PREFIX_MODES],
+        help="modes run side by side (the prefix modes need a policy trained with "
+        "training-time RTC)",
+    )
+    clock: ClockName = "wall"
     """wall: real background inference; sim: inference takes exactly `sim_delay` ticks."""
-    worker: Literal["process", "thread"] = "process"
+    worker: DemoWorker = "process"
     """Where inference runs under the wall clock."""
     checkpoint: str | None = None
     """VLASH's checkpoint directory, trained with offsets (default: the shipped one)."""
@@ -74,14 +77,19 @@ class FlowDemoConfig:
     inference_ms: float = 140.0
     """Minimum latency per call (about 3 ticks at 20 Hz)."""
     sim_delay: int = 3
+    """Δ under the sim clock: ticks one inference takes."""
     ticks: int | None = None
     """Default: one episode."""
     execution_horizon: int = 4
+    """K: actions executed from each chunk."""
     events: list[int] = field(default_factory=lambda: [12, 24, 36])
     """Ticks at which a kick is injected; reaction latency is measured from them."""
     seed: int = 0
+    """Seed of the envs, the policy's noise and the delays."""
     out_dir: str = "outputs/demo"
+    """Where the table, JSON and GIF go."""
     json: str | None = None
+    """Also write the JSON here."""
 
     def __post_init__(self) -> None:
         check_choices(self)

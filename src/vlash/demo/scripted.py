@@ -10,9 +10,12 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Literal
 
-from vlash.demo import check_choices
+from vlash.cli_args import option
+from vlash.demo import ClockName, DemoWorker, check_choices
 from vlash.report import machine, table, write_json
 from vlash.runtime.modes import MODES, PREFIX_MODES, ModeName
+
+ActionKindName = Literal["delta", "absolute"]
 
 COLUMNS = [
     ("mode", "mode"),
@@ -30,27 +33,39 @@ COLUMNS = [
 
 @dataclass
 class ScriptedDemoConfig:
-    modes: list[ModeName] = field(
-        default_factory=lambda: [m for m in MODES if m not in PREFIX_MODES]
-    )  # the prefix modes need a policy trained with training-time RTC
-    clock: Literal["wall", "sim"] = "wall"
+    modes: list[ModeName] = option(
+        [m for m in MODES if m not in PREFIX_MODES],
+        help="modes run side by side (the prefix modes need a policy trained with "
+        "training-time RTC)",
+    )
+    clock: ClockName = "wall"
     """wall: real background inference; sim: inference takes exactly `sim_delay` ticks."""
-    worker: Literal["process", "thread"] = "process"
+    worker: DemoWorker = "process"
     """Where inference runs under the wall clock."""
     fps: float = 50.0
+    """Control rate."""
     inference_ms: float = 60.0
     """Compute time per policy call (wall clock)."""
     sim_delay: int = 3
+    """Δ under the sim clock: ticks one inference takes."""
     ticks: int = 150
+    """Control ticks per mode."""
     horizon: int = 12
+    """H: actions per chunk."""
     execution_horizon: int = 4
+    """K: actions executed from each chunk."""
     num_joints: int = 2
-    action_kind: Literal["delta", "absolute"] = "absolute"
+    """Joints of the reacher."""
+    action_kind: ActionKindName = "absolute"
+    """Absolute joint targets or delta commands."""
     events: list[int] = field(default_factory=lambda: [50, 100])
     """Ticks at which the target jumps; reaction latency is measured from them."""
     seed: int = 0
+    """Seed of the envs, the policy's noise and the delays."""
     out_dir: str = "outputs/demo"
+    """Where the table, JSON and GIF go."""
     json: str | None = None
+    """Also write the JSON here."""
 
     def __post_init__(self) -> None:
         check_choices(self)

@@ -111,12 +111,15 @@ class FaultConfig:
 @dataclass
 class RunConfig:
     robot: RobotConfig | None = None
+    """LeRobot's robot config: --robot.type=so101_follower|vlash_sim|... and its fields."""
     policy: PolicyConfig = field(default_factory=PolicyConfig)
+    """The checkpoint (--policy.path: a vlash or LeRobot one) and how it runs."""
     task: str = ""
     """The instruction handed to the policy (needed by VLAs)."""
     fps: float | None = None
     """Control rate; default: the robot config's `fps` if it has one, else 30."""
     mode: ModeName = "vlash"
+    """How chunks are scheduled: sync, naive async, rtc, vlash (and their combinations)."""
     execution_horizon: int = 8
     """K: actions executed from each chunk (macro-actions when quantizing)."""
     quantize: float = 1.0
@@ -133,16 +136,20 @@ class RunConfig:
     return_to_initial_position: bool = False
     """At the end, after the hold, move back to the joint positions read at start-up."""
     return_duration_s: float = 3.0
+    """How long the move back to the start-up position takes."""
     worker: WorkerKind = "thread"
     """Where inference runs: a thread (the model loads once, in this process) or a child
     process (CPU inference that would otherwise contend for the GIL)."""
     latency_window: int = 16
+    """Measured delays the estimate looks back over."""
     latency_percentile: float = 90.0
     """The delay estimate: this percentile of the last `latency_window` measured delays."""
     latency_warmup: int = 1
     """Measured inferences left out of the estimate (the first calls include warm-up)."""
     corrector: CorrectorConfig = field(default_factory=CorrectorConfig)
+    """An A2C2 correction head run every tick (--corrector.path)."""
     faults: FaultConfig = field(default_factory=FaultConfig)
+    """What a failed inference, a stale frame or a dead worker does."""
     server: str | None = None
     """HOST:PORT or ws[s]://HOST:PORT of a policy server: `vlash serve` (every mode), or any
     server speaking openpi's websocket policy protocol (its chunk size from
@@ -165,6 +172,7 @@ class RunConfig:
     server_horizon: int | None = None
     """openpi servers: the chunk size of their actions (a stock openpi server does not say)."""
     seed: int | None = None
+    """Seed of the policy's sampling noise, a simulated robot's reset and the engine (None: unseeded)."""
     json: str | None = None
     """Write the run report (metrics, per-inference delay estimates and offsets) here."""
 

@@ -436,10 +436,10 @@ def _fmt(v: Any) -> str:
 
 
 def parse(argv: Sequence[str]) -> RunConfig:
-    import draccus
+    from vlash.cli_args import parse as parse_args
 
     register_lerobot_devices()
-    return draccus.parse(RunConfig, args=list(argv), prog="vlash run")
+    return parse_args(RunConfig, list(argv), prog="vlash run")
 
 
 def main(argv: Sequence[str] | None = None) -> int:

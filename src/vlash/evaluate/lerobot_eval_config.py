@@ -9,8 +9,12 @@ from typing import Any
 from lerobot.envs.configs import EnvConfig
 
 from vlash.cli_args import option
+from vlash.evaluate.gym_eval import EVAL_METHODS
+from vlash.runtime.methods import METHODS, describe
 
 DELAYS = (0, 1, 2, 3, 4)
+METHODS_HERE = tuple(n for n in EVAL_METHODS if not METHODS[n].corrector)
+"""`vlash eval`'s methods without an A2C2 head (no --corrector in this grammar)."""
 
 
 @dataclass(frozen=True)
@@ -24,13 +28,14 @@ class LeRobotEvalConfig:
     """`vlash eval --env.type=TYPE --policy.path=CKPT`: success vs inference delay on
     LeRobot's simulators (a YAML of these fields: --config_path, alias --config)."""
 
-    env: EnvConfig | None = (
-        None  # LeRobot's EnvConfig: --env.type=pusht|aloha|libero|... (required)
-    )
+    env: EnvConfig | None = None
+    """LeRobot's EnvConfig (required): --env.type=pusht|aloha|libero|... and its fields."""
     policy: EvalPolicyConfig = field(default_factory=EvalPolicyConfig)
+    """The checkpoint (--policy.path) and its device (--policy.device)."""
     methods: tuple[str, ...] = option(
         ("sync", "naive", "vlash"),
-        help="alias --modes; registry methods (vlash.runtime.methods) without an A2C2 head",
+        help="alias --modes; methods of the registry (vlash.runtime.methods). Valid: "
+        + describe(METHODS_HERE),
     )
     delays: tuple[int, ...] = DELAYS  # inference delays Δ in control steps
     execution_horizon: int | None = option(

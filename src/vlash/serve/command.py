@@ -27,13 +27,6 @@ from vlash.runtime.interfaces import ChunkPolicy
 log = logging.getLogger("vlash.serve")
 
 TOKEN_ENV = "VLASH_SERVE_TOKEN"
-DESCRIPTION = (
-    "Serve a policy on openpi's websocket policy protocol (WebSocket + msgpack): a stock "
-    "openpi-client WebsocketClientPolicy(host, port, api_key=TOKEN) gets {'actions': [H, A]} "
-    "per unbatched observation; vlash run --server=ws://HOST:PORT gets every mode (RTC, "
-    "offsets, quantization). GET /healthz answers OK. Any bind but 127.0.0.1 needs "
-    "VLASH_SERVE_TOKEN (>= 16 bytes)."
-)
 
 
 @dataclass
@@ -61,15 +54,25 @@ def load(cfg: ServePolicyConfig) -> tuple[ChunkPolicy, dict[str, Any]]:
 
 @dataclass
 class ServeConfig:
+    """`vlash serve`: a policy on openpi's websocket policy protocol (WebSocket + msgpack): a
+    stock openpi-client WebsocketClientPolicy(host, port, api_key=TOKEN) gets {'actions':
+    [H, A]} per unbatched observation; vlash run --server=ws://HOST:PORT gets every mode (RTC,
+    offsets, quantization). GET /healthz answers OK. Any bind but 127.0.0.1 needs
+    VLASH_SERVE_TOKEN (>= 16 bytes)."""
+
     policy: ServePolicyConfig = field(default_factory=ServePolicyConfig)
+    """The checkpoint served (--policy.path) and how it runs."""
     host: str = "127.0.0.1"
     """Any other address (other loopback ones and ::1 too) needs VLASH_SERVE_TOKEN set (and a
     firewall rule: see docs/remote.md)."""
     port: int = 8765
     """0: a free port (printed at start-up)."""
     tls_cert: str | None = None
+    """A PEM certificate: serve wss:// (with --tls_key)."""
     tls_key: str | None = None
+    """The PEM private key of --tls_cert."""
     max_message_mb: float = 32.0
+    """A larger message is refused (the connection closed) before it is decoded."""
     max_clients: int = 64
     """Open sessions; when full, one idle for 30 s is evicted for a new client."""
     max_batch: int = 8
@@ -77,6 +80,7 @@ class ServeConfig:
     max_image_pixels: int = 1920 * 1200
     """Per camera frame (a JPEG's size is read from its header, before decoding)."""
     idle_timeout_s: float = 300.0
+    """A session with no message for this long is closed."""
     message_timeout_s: float = 10.0
     """A message, once its first bytes arrived, must arrive whole within this long."""
     obs_map: dict[str, str] | None = None
@@ -95,16 +99,14 @@ def ssl_context(cert: str | None, key: str | None) -> ssl.SSLContext | None:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    from draccus.argparsing import ArgumentParser
-
+    from vlash.cli_args import parse
     from vlash.runtime.server import PolicyServer, ServeLimits
 
     if not logging.getLogger().handlers:
         logging.basicConfig(
             level=logging.INFO, format="%(asctime)s %(levelname)s %(name)s: %(message)s"
         )
-    parser = ArgumentParser(ServeConfig, prog="vlash serve", description=DESCRIPTION)
-    cfg = parser.parse_args(list(sys.argv[1:] if argv is None else argv))
+    cfg = parse(ServeConfig, argv, prog="vlash serve")
     token = os.environ.get(TOKEN_ENV) or None
     try:
         ctx = ssl_context(cfg.tls_cert, cfg.tls_key)

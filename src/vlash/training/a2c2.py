@@ -46,24 +46,37 @@ class A2C2TrainConfig:
     max_delay: int = 4
     """Delays d ~ U{0..max_delay} simulated in training."""
     output_dir: str = "outputs/a2c2"
+    """The head (a2c2.safetensors + a2c2.json) goes here."""
     episodes: int = 1024
     """Demos regenerated from the base's sim task (ignored with dataset_repo_id)."""
     demo_seed: int | None = None
     """Seed of the regenerated demos; None: the base checkpoint's training seed (its demos)."""
     dataset_repo_id: str | None = None
+    """Train on this LeRobot dataset's demos instead of regenerating the sim task's."""
     dataset_root: str | None = None
+    """A local root of that dataset."""
     anchors: int = 16384
     """Chunk start frames sampled (each gives one sample per executed index)."""
     steps: int = 3000
+    """Optimizer steps of the head (the base stays frozen)."""
     batch_size: int = 512
+    """Samples per step."""
     lr: float = 1e-3
+    """AdamW learning rate."""
     weight_decay: float = 1e-4
+    """AdamW weight decay."""
     hidden: int = 256
+    """Width of the head's MLP."""
     layers: int = 3
+    """Depth of the head's MLP."""
     seed: int = 0
+    """Training seed of the head."""
     val_fraction: float = 0.05
+    """Share of the samples held out for the validation loss."""
     num_threads: int = 1
+    """Torch threads."""
     progress: bool = True
+    """A progress bar."""
 
     def __post_init__(self) -> None:
         if self.mode not in A2C2_MODES:
@@ -319,13 +332,12 @@ def train(cfg: A2C2TrainConfig) -> Path:
 
 
 def main(argv: list[str] | None = None) -> int:
-    import draccus
+    from vlash.cli_args import parse
 
     argv = list(sys.argv[1:] if argv is None else argv)
-    path = argv.pop(0) if argv and not argv[0].startswith("--") else None
-    cfg = draccus.parse(
-        config_class=A2C2TrainConfig, config_path=path, args=argv, prog="vlash train a2c2"
-    )
+    if argv and not argv[0].startswith("--"):  # vlash train a2c2 CONFIG.yaml [--a.b=c ...]
+        argv[0] = f"--config_path={argv[0]}"
+    cfg = parse(A2C2TrainConfig, argv, prog="vlash train a2c2")
     train(cfg)
     return 0
 

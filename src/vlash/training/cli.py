@@ -14,15 +14,15 @@ from __future__ import annotations
 import os
 import sys
 
-import draccus
-
+from vlash.cli_args import parse as parse_args
 from vlash.training.config import TrainConfig
 
 
 def parse(argv: list[str] | None) -> TrainConfig:
     argv = list(sys.argv[1:] if argv is None else argv)
-    path = argv.pop(0) if argv and not argv[0].startswith("--") else None
-    return draccus.parse(config_class=TrainConfig, config_path=path, args=argv)
+    if argv and not argv[0].startswith("--"):  # vlash train CONFIG.yaml [--a.b=c ...]
+        argv[0] = f"--config_path={argv[0]}"
+    return parse_args(TrainConfig, argv, prog="vlash train")
 
 
 def main(argv: list[str] | None = None) -> int:

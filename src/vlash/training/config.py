@@ -163,22 +163,39 @@ class TrainConfig:
     intra-op threads for the run (None = torch's default; the flow mixer wants 1)."""
 
     dataset: DatasetConfig = field(default_factory=DatasetConfig)
+    """The LeRobot dataset, its offsets (Δmax, shared observation) and action space."""
     policy: PolicyConfig = field(default_factory=PolicyConfig)
+    """The policy to fine-tune (--policy.type) and where its weights start."""
     optimizer: OptimizerConfig = field(default_factory=OptimizerConfig)
+    """AdamW and the warm-up / cosine schedule (scaled to --steps unless decay_steps is set)."""
     lora: LoRAConfig = field(default_factory=LoRAConfig)
+    """PEFT LoRA adapters instead of full fine-tuning (--lora.enabled=true)."""
     rtc_train: RTCTrainConfig = field(default_factory=RTCTrainConfig)
+    """Training-time RTC: a random prefix of the chunk given as ground truth."""
     output_dir: str = "outputs/train"
+    """Checkpoints (step dirs, pretrained_model) and the run's config go here."""
     steps: int = 30000
+    """Optimizer steps in all."""
     batch_size: int = 32
+    """Samples per process and micro-step."""
     grad_accum: int = 1
+    """Micro-steps per optimizer step."""
     num_workers: int = 0
+    """DataLoader worker processes."""
     seed: int = 0
+    """Training seed (weights start, offsets, shuffling)."""
     save_every: int = 1000
+    """Steps between checkpoints (and one at the end)."""
     keep_last_n: int = 3
+    """Step checkpoints kept after each save (0 = all)."""
     log_every: int = 10
+    """Steps between loss lines."""
     resume: bool = True
+    """Continue from the newest checkpoint in output_dir when there is one."""
     cpu: bool = False
     """Train on the CPU (gloo between processes). A machine without CUDA needs no flag: the
     trainer picks the CPU itself (`vlash.training.trainer.make_accelerator`)."""
     num_threads: int | None = None
+    """Torch intra-op threads for the run (None = torch's default; the flow mixer wants 1)."""
     progress: bool = True
+    """A progress bar on the main process."""
