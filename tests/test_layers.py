@@ -10,7 +10,8 @@ from pathlib import Path
 SRC = Path(__file__).resolve().parents[1] / "src" / "vlash"
 
 LAYERS: list[set[str]] = [
-    {"core", "report", "cli_args"},  # the paper's ideas, pure numpy/torch; tables; the CLI grammar
+    {"cli_args"},  # the one command-line grammar (draccus), imports no vlash module
+    {"core", "report"},  # the paper's ideas, pure numpy/torch; plain-text tables
     {"data"},  # offset datasets
     {"runtime"},  # engine, modes, clocks, workers and the interfaces they share
     {"policies"},  # chunk policies (vlash's own, LeRobot adapters)

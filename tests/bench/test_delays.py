@@ -275,7 +275,7 @@ def test_missing_checkpoints_of_a_requested_axis_name_the_training_commands(caps
         )
     err = capsys.readouterr().err
     assert "4 checkpoint(s) missing" in err
-    for kind in ("", " --action-kind absolute"):  # one command per axis combination
+    for kind in ("", " --action_kind absolute"):  # one command per axis combination
         assert (
             "python -m vlash.bench.delays_train --tasks goalie --variants plain offsets "
             f"--out {ckpts} --disturbance {delays_train.DISTURBANCE} --suite dynamics{kind}\n"
@@ -299,7 +299,7 @@ def test_a_checkpoint_of_other_demos_is_refused(ckpts, tmp_path):
     noisy = delays.PolicyCache(ckpts, action_noise=0.1)
     with pytest.raises(ValueError, match=r"action_noise 0.0 \(sweep: 0.1\)") as e:
         noisy.get("goalie", delays.method("naive"))
-    assert "--action-noise 0.1" in str(e.value)
+    assert "--action_noise 0.1" in str(e.value)
 
 
 def test_rows_carry_the_axes_variant_s_and_the_boundary_metrics(ckpts, tmp_path):

@@ -32,10 +32,10 @@ Methods (`METHODS`: the one place that maps a method to an engine mode and a pol
     vlash_simulator_no_offsets, vlash_rtc_train_simulator
                       the ablation and the combination with the simulator roll-forward
 
-Axes (issue 12): `--suites` (kinematic | dynamics arm), `--action-kinds` (delta |
+Axes (issue 12): `--suites` (kinematic | dynamics arm), `--action_kinds` (delta |
 absolute), `--observations` (symbolic | image), each combination with its own checkpoints
-(`vlash.bench.delays_train.checkpoint_dir`), `--action-noise` in evaluation (as in the
-demos; per suite with SUITE=X, e.g. dynamics=0.1). `--rtc-s-sweep` adds PI's sweep: naive and the RTC methods at every execution
+(`vlash.bench.delays_train.checkpoint_dir`), `--action_noise` in evaluation (as in the
+demos; per suite with SUITE=X, e.g. dynamics=0.1). `--rtc_s_sweep` adds PI's sweep: naive and the RTC methods at every execution
 horizon s in [max(Δ,1), H-Δ] (RTC's s is the K executed per chunk). `--all`: every method,
 axis and the s sweep. Every row carries suite, action_kind, observation, variant
 (`Method.label`), checkpoint, s (naive/RTC) and the boundary jump / jerk of its rollouts.
@@ -239,9 +239,9 @@ class PolicyCache:
         if setting.suite != "kinematic":
             cmd += f" --suite {setting.suite}"
         if setting.action_kind != "delta":
-            cmd += f" --action-kind {setting.action_kind}"
+            cmd += f" --action_kind {setting.action_kind}"
         if self.action_noise[setting.suite]:
-            cmd += f" --action-noise {self.action_noise[setting.suite]}"
+            cmd += f" --action_noise {self.action_noise[setting.suite]}"
         if correctors:
             cmd += " --correctors " + " ".join(correctors)
         return cmd
@@ -380,7 +380,7 @@ def _estimator(m: Method, task: Any, seed: int, space: Any = None) -> Any:
     """The roll-forward of a vlash method: None (the engine's analytic default), the policy's
     `space` with the units `calibrate` fits from the task's expert demos (`fitted_space`), or
     a copy of `task` stepped through the pending actions with its own action noise (same
-    level as the task's, `--action-noise`, from another seed)."""
+    level as the task's, `--action_noise`, from another seed)."""
     if m.estimator == "analytic":
         return None
     if m.estimator == "fitted":
@@ -727,7 +727,7 @@ STUDY: dict[str, Any] = {
 """The comparison's protocol: the dynamics suite (inertia, acceleration limit, state [q, q̇]),
 delta actions, PI's action noise 0.1, every variant trained for the same steps on its seed's
 demos, per chunk size H with its d_max (`python -m vlash.bench.delays_train --suite dynamics
---action-noise 0.1 --steps 2000 --horizon H --max-offset D --seed S --variants plain offsets
+--action_noise 0.1 --steps 2000 --horizon H --max_offset D --seed S --variants plain offsets
 rtc_train --correctors a2c2 vlash_a2c2 rtc_train_a2c2`), shipped in `study_root(H, S)`; Δ up to
 d_max (naive timing executes K = Δ actions from index Δ: 2Δ <= H)."""
 
@@ -853,18 +853,18 @@ def corrector_cost(
 
 
 def parse_action_noise(items: list[str]) -> dict[str, float]:
-    """`--action-noise` values -> suite -> noise: a bare number sets every suite, SUITE=X
+    """`--action_noise` values -> suite -> noise: a bare number sets every suite, SUITE=X
     one suite (later items win). ValueError names the valid form."""
     out: dict[str, float] = dict.fromkeys(SUITES, 0.0)
     for item in items:
         suite, sep, value = item.rpartition("=")
         if sep and suite not in SUITES:
-            raise ValueError(f"--action-noise {item!r}: unknown suite; valid: {list(SUITES)}")
+            raise ValueError(f"--action_noise {item!r}: unknown suite; valid: {list(SUITES)}")
         try:
             x = float(value)
         except ValueError:
             raise ValueError(
-                f"--action-noise {item!r}: expected a number or SUITE=NUMBER"
+                f"--action_noise {item!r}: expected a number or SUITE=NUMBER"
             ) from None
         out.update({suite: x} if sep else dict.fromkeys(SUITES, x))
     return out
@@ -984,7 +984,7 @@ def main(argv: list[str] | None = None) -> int:
             raise ValueError("--n and --jobs must be >= 1")
         noise = parse_action_noise(list(cfg.action_noise or ()))
         if cfg.disturbance < 0 or min(noise.values()) < 0:
-            raise ValueError("--disturbance and --action-noise must be >= 0")
+            raise ValueError("--disturbance and --action_noise must be >= 0")
         caches = policy_caches(checkpoints, cfg.disturbance, noise)
         policies = caches[0]
         skipped: dict[tuple[str, str], str] = {}

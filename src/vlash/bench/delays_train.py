@@ -2,8 +2,8 @@
 
     python -m vlash.bench.delays_train                      # every task, both variants
     python -m vlash.bench.delays_train --tasks goalie --variants offsets --steps 8000
-    python -m vlash.bench.delays_train --suite dynamics --action-kind absolute \
-        --action-noise 0.1 --experts 4                      # a v2 axis (issue 12)
+    python -m vlash.bench.delays_train --suite dynamics --action_kind absolute \
+        --action_noise 0.1 --experts 4                      # a v2 axis (issue 12)
 
 Each checkpoint is one `vlash.training` run (`train_config` gives its TrainConfig; the same
 configs ship as configs/train/flow_mixer_<task>_<variant>.yaml for `vlash train`): the RTC

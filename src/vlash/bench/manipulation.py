@@ -6,7 +6,7 @@ the simulated clock (batched: one MjData per env, inference takes exactly Δ tic
 Grid: methods x Δ in `DELAYS` x q in `QUANTIZATIONS` (the engine's `quantization`: the
 chunk of H = 16 actions is executed as ceil(H/q) macro-actions), execution horizon
 K = max(Δ, `EXECUTION_HORIZON`) = 5 macro-actions per chunk for every method, the paper's
-LIBERO setting (`--min-k N`: max(Δ, N); `--min-k 1` is its Kinetix setting, K = max(Δ, 1)).
+LIBERO setting (`--min_k N`: max(Δ, N); `--min_k 1` is its Kinetix setting, K = max(Δ, 1)).
 Methods (`METHODS`: engine mode, checkpoint variant):
 
     sync              engine sync: the robot waits Δ ticks for every chunk, plain checkpoint
@@ -28,7 +28,7 @@ demonstrations per task with DART-style drift (`DEMO_DRIFT`), recorded as a LeRo
 v3.0 with video, its encoder first pre-trained on simulator labels
 (`vlash.sim.manip.encoder_pretrain`). Both variants ship as package data for two training
 seeds (`SHIPPED_CHECKPOINT_SETS`, seed0 and seed1); `--train` records the demos, pre-trains
-and retrains them (`--train-seeds`). LeRobot's SmolVLA (`--policies smolvla`): trained from
+and retrains them (`--train_seeds`). LeRobot's SmolVLA (`--policies smolvla`): trained from
 scratch with the same trainer (configs/train/smolvla_manip_{plain,offsets}.yaml, a small
 local SmolVLM: `vlash.sim.manip.smolvla_base`; pretrained weights are not reachable
 offline), run through LeRobot's processors and `LeRobotChunkPolicy` (exact RTC included);
@@ -116,7 +116,7 @@ moves, so the policy learns to find the cube in the image (see `ExpertConfig.dri
 
 def execution_horizon(delay: int, min_k: int = EXECUTION_HORIZON) -> int:
     """K macro-actions executed per chunk: max(Δ, min_k) (with min_k = 1 the inference lands
-    as the K run out; a larger min_k commits to more of each chunk, `--min-k`)."""
+    as the K run out; a larger min_k commits to more of each chunk, `--min_k`)."""
     return max(delay, min_k)
 
 

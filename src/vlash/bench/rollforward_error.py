@@ -2,7 +2,7 @@
 scripted expert's own demos (no learned policy involved): the measured part of "why VLASH
 loses to naive on the dynamics suite with absolute targets".
 
-    python -m vlash.bench.rollforward_error --suite dynamics --action-kind absolute \
+    python -m vlash.bench.rollforward_error --suite dynamics --action_kind absolute \
         --tasks goalie balance catch --json docs/results/rollforward_dynamics_absolute.json
 
 For every demo frame t and Δ, the state after the Δ commands a_t..a_{t+Δ-1} is predicted by

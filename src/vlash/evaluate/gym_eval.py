@@ -1,7 +1,7 @@
 """`vlash eval`: success vs inference delay for a checkpoint on any gymnasium env.
 
     vlash eval --env gym_pusht/PushT-v0 --policy outputs/train/pusht --n 50
-    vlash eval --env my_pkg.envs:make_env --env-kwargs '{"max_steps": 200}' --policy CKPT
+    vlash eval --env my_pkg.envs:make_env --env_kwargs '{"max_steps": 200}' --policy CKPT
 
 The env is a gymnasium id (`--import` modules that register it) or ``module:factory``; the
 policy any vlash checkpoint (`vlash.policies.pretrained.load`; its vlash.json action space,
@@ -349,7 +349,7 @@ def main(argv: list[str] | None = None) -> int:
         if cfg.action_space:
             changes = json.loads(cfg.action_space)
             if not isinstance(changes, dict):
-                raise ValueError("--action-space must be a JSON object of ActionSpace fields")
+                raise ValueError("--action_space must be a JSON object of ActionSpace fields")
             loaded = {
                 label: _respaced(policy, ckpt_meta, changes)
                 for label, (policy, ckpt_meta) in loaded.items()

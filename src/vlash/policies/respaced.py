@@ -1,6 +1,6 @@
 """A chunk policy run under another action space than its checkpoint's: the same chunks, with
 the units the engine rolls forward, clips and holds with replaced (`vlash eval
---action-space`), e.g. a scale calibrated after training (`vlash.core.calibrate`)."""
+--action_space`), e.g. a scale calibrated after training (`vlash.core.calibrate`)."""
 
 from __future__ import annotations
 

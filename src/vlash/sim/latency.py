@@ -1,5 +1,5 @@
 """Inference latency that varies per call, for the simulated clock (`vlash bench delays
---latency-models`): the delay of each inference, in ticks, drawn from a distribution whose
+--latency_models`): the delay of each inference, in ticks, drawn from a distribution whose
 mean is the point's nominal Δ. The engine does not see the draw; it plans with its windowed
 percentile of the delays it measured (`EngineConfig.latency_window`/`latency_percentile`),
 as on a real robot, and VLASH picks its trained offset from that estimate.
