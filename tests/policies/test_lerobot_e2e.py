@@ -269,3 +269,90 @@ def test_a_pi05_export_is_refused_where_a_plain_pi05_is_expected(trained):
     kind, _, _, _, exported = trained
     with pytest.raises(ValueError, match="holds a 'vlash_pi05' policy, not 'pi05'"):
         la.load_policy("pi05", str(exported))
+
+
+@pytest.mark.parametrize("trained", ["pi05"], indirect=True)
+def test_lerobot_eval_runs_a_pi05_export_to_vlash_s_actions(trained, tmp_path, monkeypatch):
+    """LeRobot's own `lerobot-eval` (its console entry point, in this process so the tiny
+    gemma applies) on PushT with a vlash pi0.5 export whose state projection is far from
+    zero: it builds `VlashPi05Policy`, and every chunk it computes, after LeRobot's
+    postprocessor, is the chunk `vlash.policies.pretrained.load` deploys for the same
+    observation and noise (and not the projection-free one)."""
+    import json
+    import shutil
+    import sys
+
+    import gym_pusht  # noqa: F401 (LeRobot's PushT: the dev extra installs it)
+    from lerobot.scripts import lerobot_eval
+    from safetensors.torch import load_file, save_file
+
+    from vlash.policies.vlash_pi05.modeling_vlash_pi05 import PROJECTION_KEY, VlashPi05Policy
+
+    kind, _, _, _, exported = trained
+    export = tmp_path / "export"
+    shutil.copytree(exported, export)
+    weights = load_file(export / "model.safetensors")
+    gen = torch.Generator().manual_seed(4)
+    for key in (f"{PROJECTION_KEY}.weight", f"{PROJECTION_KEY}.bias"):
+        weights[key] = torch.randn(weights[key].shape, generator=gen) * 0.5
+    save_file(weights, export / "model.safetensors", metadata={"format": "pt"})
+
+    inputs: list[dict] = []  # what lerobot-eval hands its policy preprocessor, per step
+    chunks: list[tuple[torch.Tensor, torch.Tensor, int]] = []  # (noise, chunk, step)
+    made = lerobot_eval.make_pre_post_processors
+
+    def recording_processors(*args, **kwargs):
+        pre, post = made(*args, **kwargs)
+
+        def pre_spy(obs):
+            inputs.append({k: v.clone() if torch.is_tensor(v) else v for k, v in obs.items()})
+            return pre(obs)
+
+        return pre_spy, post
+
+    predict = VlashPi05Policy.predict_action_chunk
+    noise_gen = torch.Generator().manual_seed(7)
+
+    def predict_spy(self, batch, **kw):
+        b = batch["observation.state"].shape[0]
+        noise = torch.randn(b, H, MAX_DIM, generator=noise_gen)
+        out = predict(self, batch, noise=noise.clone())
+        chunks.append((noise, out.clone(), len(inputs) - 1))
+        return out
+
+    monkeypatch.setattr(lerobot_eval, "make_pre_post_processors", recording_processors)
+    monkeypatch.setattr(VlashPi05Policy, "predict_action_chunk", predict_spy)
+    monkeypatch.setattr(
+        sys,
+        "argv",
+        ["lerobot-eval", f"--policy.path={export}", "--policy.device=cpu", "--env.type=pusht",
+         "--env.episode_length=6", "--eval.n_episodes=1", "--eval.batch_size=1",
+         f"--output_dir={tmp_path / 'eval'}",
+         '--rename_map={"observation.image": "observation.images.top"}'],
+    )  # fmt: skip
+    with tiny_gemma(kind):
+        lerobot_eval.main()
+        deployed, _ = pretrained.load(export)
+    info = json.loads((tmp_path / "eval" / "eval_info.json").read_text())
+    assert info["overall"]["n_episodes"] == 1
+    assert len(chunks) >= 2  # 6 steps, H = 4: the queue refilled
+    _, post = make_pre_post_processors(PreTrainedConfig.from_pretrained(str(export)), str(export))
+    for noise, chunk, step in chunks:
+        obs = inputs[step]
+        raw = {
+            features.STATE: obs["observation.state"].numpy(),
+            IMAGE_KEY: obs["observation.image"],  # float [B, 3, H, W], as vlash takes it
+            features.TASK: list(obs["task"]),
+        }
+        ours = deployed.infer(raw, noise=noise.clone())
+        np.testing.assert_allclose(post(chunk).double().numpy(), ours, rtol=1e-6, atol=1e-6)
+    # the projection is in those chunks: without it the first one differs
+    noise, chunk, step = chunks[0]
+    with torch.no_grad():
+        deployed.policy.state_projection.weight.zero_()
+        deployed.policy.state_projection.bias.zero_()
+    obs = inputs[step]
+    raw = {features.STATE: obs["observation.state"].numpy(), IMAGE_KEY: obs["observation.image"],
+           features.TASK: list(obs["task"])}  # fmt: skip
+    plain = deployed.infer(raw, noise=noise.clone())
+    assert np.abs(post(chunk).double().numpy() - plain).max() > 1e-3
