@@ -196,6 +196,79 @@ def test_lerobot_teleoperate_drives_the_sim_headless(lerobot_runs):
     np.testing.assert_allclose(executed, [script.target(i) for i in range(len(executed))])
 
 
+def test_lerobots_async_robot_client_finds_the_sim_and_drives_it_with_its_policy_server(
+    lerobot_runs,
+):
+    """LeRobot's own async inference (`python -m lerobot.async_inference.policy_server` and
+    `...robot_client`, gRPC on loopback) with `--robot.type=vlash_sim` and no flag: the
+    client's plugin discovery finds the sim, the server runs the ACT trained on the
+    recording, and the sim executes its actions (logged by the robot)."""
+    import socket
+    import time
+
+    work = lerobot_runs["work"]
+    ckpt = work / "train" / "checkpoints" / "last" / "pretrained_model"
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        port = s.getsockname()[1]
+    log = work / "async_actions.jsonl"
+    env = {**os.environ, "HF_HOME": str(work / "hf"), "HF_HUB_OFFLINE": "1"}
+    py = str(BIN / "python")
+    procs: list[subprocess.Popen] = []
+
+    def start(name: str, *args: str) -> None:
+        with open(work / f"async_{name}.log", "w") as out:  # the child keeps its own handle
+            procs.append(subprocess.Popen(
+                [py, "-m", f"lerobot.async_inference.{name}", *args],
+                cwd=work, env=env, stdout=out, stderr=subprocess.STDOUT,
+            ))  # fmt: skip
+
+    def wait_for(what, seconds: float) -> bool:
+        deadline = time.monotonic() + seconds
+        while time.monotonic() < deadline and not what():
+            if any(p.poll() is not None for p in procs):
+                return what()
+            time.sleep(0.5)
+        return what()
+
+    def actions() -> list[str]:
+        return log.read_text().splitlines() if log.exists() else []
+
+    try:
+        start("policy_server", "--host=127.0.0.1", f"--port={port}", f"--fps={FPS}")
+        server_log = work / "async_policy_server.log"
+        assert wait_for(lambda: "PolicyServer started" in server_log.read_text(), 90), (
+            server_log.read_text()[-2000:]
+        )
+        start(
+            "robot_client", "--robot.type=vlash_sim", "--robot.image_size=32",
+            f"--robot.fps={FPS}", f"--robot.calibration_dir={work / 'calibration'}",
+            f"--robot.action_log={log}", f"--server_address=127.0.0.1:{port}",
+            "--policy_type=act", f"--pretrained_name_or_path={ckpt}", "--policy_device=cpu",
+            "--actions_per_chunk=8", f"--fps={FPS}", f"--task={TASK}",
+        )  # fmt: skip
+        # a LeRobot start-up, the policy's load on the server, two cores
+        wait_for(lambda: len(actions()) >= 10, 150)
+    finally:
+        for p in procs:
+            p.terminate()
+        for p in procs:
+            try:
+                p.wait(timeout=10)
+            except subprocess.TimeoutExpired:
+                p.kill()
+                p.wait()
+    client_log = (work / "async_robot_client.log").read_text()
+    assert "invalid choice" not in client_log, client_log[-2000:]
+    executed = [json.loads(line) for line in actions()]
+    assert len(executed) >= 10, (
+        f"sim executed {len(executed)} actions\nclient:\n{client_log[-2000:]}\nserver:\n"
+        + (work / "async_policy_server.log").read_text()[-2000:]
+    )
+    arr = np.array([[a["shoulder.pos"], a["elbow.pos"]] for a in executed])
+    assert np.isfinite(arr).all() and np.ptp(arr, axis=0).max() > 0  # the policy's, moving
+
+
 def test_vlash_run_registers_device_plugins_only_and_a_policy_plugin_on_first_need():
     """`vlash run` imports LeRobot's device plugins before parsing; a policy plugin (pi0.5's
     costs ~10 s: transformers) only when a checkpoint's type needs it. The README sim
