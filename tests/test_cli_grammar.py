@@ -38,6 +38,7 @@ COMMANDS: list[tuple[str, str, str]] = [
     ("vlash serve", "vlash.serve.command", "ServeConfig"),
     ("python -m vlash.bench.delays_train", "vlash.bench.delays_train", "DelaysTrainConfig"),
     ("python -m vlash.bench.image_train", "vlash.bench.image_train", "ImageTrainConfig"),
+    ("python -m vlash.bench.image_offsets", "vlash.bench.image_offsets", "ImageOffsetsConfig"),
     ("python -m vlash.bench.monitor", "vlash.bench.monitor", "MonitorBenchConfig"),
     (
         "python -m vlash.bench.rollforward_error",
