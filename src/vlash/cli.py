@@ -15,6 +15,7 @@ vlash bench serve [--quick] [--json=FILE]  remote inference vs LeRobot's gRPC st
 vlash train CONFIG.yaml [--a.b=c ...] fine-tune with offsets (vlash train a2c2 ...: A2C2's head)
 vlash eval --env=ID|module:factory --policy=CKPT [--methods=...]  success vs delay, gymnasium env
 vlash eval --env.type=libero|pusht|aloha|... --policy.path=CKPT [--config_path=YAML]  LeRobot's envs
+vlash calibrate --repo_id=ORG/NAME|--env=ID --kinds=...  fit the roll-forward's units from data
 vlash run --robot.type=... --policy.path=... [--a.b=c ...]  deploy on a LeRobot robot
 vlash serve --policy.path=... [--host=127.0.0.1] [--port=8765]  serve a policy (run --server=HOST:PORT)
 """
@@ -98,6 +99,12 @@ def _eval(argv: list[str]) -> int:
     return gym_eval.main(argv)
 
 
+def _calibrate(argv: list[str]) -> int:
+    from vlash.evaluate import calibration
+
+    return int(calibration.main(argv) or 0)
+
+
 def _run(argv: list[str]) -> int:
     from vlash.deploy import run as deploy_run
 
@@ -116,6 +123,7 @@ COMMANDS = {
     "train": _train,
     "run": _run,
     "eval": _eval,
+    "calibrate": _calibrate,
     "serve": _serve,
 }
 
