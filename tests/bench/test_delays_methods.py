@@ -236,6 +236,26 @@ def test_study_runs_on_the_shipped_checkpoints(chunk, delay, kind, task, tmp_pat
     assert data["corrector_ms_p50"] > 0
 
 
+def test_the_image_study_runs_on_the_shipped_image_checkpoints(tmp_path, capsys):
+    """`--study --observations=image` on a fresh clone: the small VLA on rendered frames,
+    plain and offsets of three training seeds pooled; a method without image checkpoints
+    (A2C2: no heads) is left out and said so."""
+    out = tmp_path / "image.json"
+    argv = ["--study", "--observations=image", "--quick", "--methods=naive,vlash,a2c2",
+            "--delays=2", "--n=2", "--jobs=1", f"--out={tmp_path / 'o'}", f"--json={out}"]  # fmt: skip
+    assert delays.main(argv) == 0
+    assert "a2c2 is left out of kinematic-delta-image" in capsys.readouterr().out
+    rows = [r for r in json.loads(out.read_text())["results"] if r["task"] == "whack_a_mole"]
+    assert {r["method"] for r in rows} == {"naive", "vlash"}
+    for r in rows:
+        assert (r["suite"], r["action_kind"], r["observation"]) == ("kinematic", "delta", "image")
+        assert r["training_seeds"] == list(delays.STUDY["seeds"]) and r["n"] == 6
+        assert r["train_steps"] == delays.IMAGE_STUDY["steps"] and r["chunk"] == 8
+    assert {r["d_max"] for r in rows} == {0, 4}  # naive on plain, vlash on offsets
+    with pytest.raises(SystemExit):  # one sweep, one observation kind
+        delays.main(["--study", "--observations=image,symbolic", "--n=2"])
+
+
 def test_chunk_size_and_dmax_are_training_settings(seeds, tmp_path, capsys):
     """--horizon / --max-offset: H and d_max for the offsets, training-time RTC and the heads;
     a cached checkpoint of another H is refused, not silently reused."""

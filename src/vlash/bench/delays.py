@@ -732,6 +732,20 @@ rtc_train --correctors a2c2 vlash_a2c2 rtc_train_a2c2`), shipped in `study_root(
 d_max (naive timing executes K = Δ actions from index Δ: 2Δ <= H)."""
 
 
+IMAGE_STUDY: dict[str, Any] = {
+    "chunk": 8,
+    "tasks": ["whack_a_mole"],
+    "suite": "kinematic",
+    "methods": ["sync", "naive", "rtc", "vlash", "vlash_no_offsets"],
+    "steps": 4000,
+}
+"""The study's image part (`--study --observations=image`): the small VLA on rendered frames
+(`vlash.bench.image_train`, plain and offsets, 4,000 steps each, training seeds 0-2,
+shipped beside the H = 8 checkpoints in `study_root(8, S)/kinematic-image`), the kinematic
+suite, delta actions, the methods that run on those two variants; whack_a_mole only (the
+task where the image policy is good at Δ = 0; a CPU budget)."""
+
+
 def study_root(chunk: int, seed: int) -> Path:
     """Where the study's checkpoints of chunk size `chunk` and training seed `seed` ship."""
     return STUDY_ROOT / f"h{chunk}" / f"seed{seed}"
@@ -743,6 +757,8 @@ def study_defaults(cfg: DelaysBenchConfig) -> DelaysBenchConfig:
     if cfg.study is None or cfg.study not in STUDY["chunks"]:
         raise ValueError(f"--study: no study at H={cfg.study}; valid: {list(STUDY['chunks'])}")
     chunk = STUDY["chunks"][cfg.study]
+    if cfg.observations is not None and "image" in cfg.observations:
+        return _image_study_defaults(cfg, chunk)
     kinds = chunk.get("quick_action_kinds", ["delta"]) if cfg.quick else ["delta"]
     delays = cfg.delays
     if delays == DELAYS:
@@ -757,6 +773,31 @@ def study_defaults(cfg: DelaysBenchConfig) -> DelaysBenchConfig:
         action_noise=cfg.action_noise or ("dynamics=0.1",),
         latency_models=cfg.latency_models
         or tuple(chunk.get("latency_models", STUDY["latency_models"])),
+        n=cfg.n or (STUDY["quick_n"] if cfg.quick else STUDY["n"]),
+        horizons=() if cfg.horizons is None else cfg.horizons,
+        delays=delays,
+    )
+
+
+def _image_study_defaults(cfg: DelaysBenchConfig, chunk: dict[str, Any]) -> DelaysBenchConfig:
+    if cfg.observations != ("image",) or cfg.study != IMAGE_STUDY["chunk"]:
+        raise ValueError(
+            f"--study --observations=image: the image study is its own sweep at H = "
+            f"{IMAGE_STUDY['chunk']} (--observations=image alone, not with symbolic)"
+        )
+    delays = cfg.delays
+    if delays == DELAYS:
+        delays = tuple(chunk["delays"][::2] if cfg.quick else chunk["delays"])
+    return dataclasses.replace(
+        cfg,
+        checkpoints=cfg.checkpoints
+        or tuple(str(study_root(IMAGE_STUDY["chunk"], s)) for s in STUDY["seeds"]),
+        tasks=cfg.tasks or tuple(IMAGE_STUDY["tasks"]),
+        methods=cfg.methods or tuple(IMAGE_STUDY["methods"]),
+        suites=cfg.suites or (IMAGE_STUDY["suite"],),
+        action_kinds=cfg.action_kinds or ("delta",),
+        action_noise=cfg.action_noise or ("0",),
+        latency_models=cfg.latency_models or ("fixed",),
         n=cfg.n or (STUDY["quick_n"] if cfg.quick else STUDY["n"]),
         horizons=() if cfg.horizons is None else cfg.horizons,
         delays=delays,
@@ -821,23 +862,27 @@ def corrector_cost(
     tasks: list[str],
     methods: list[str],
     rows: list[dict],
+    skipped: Mapping[tuple[str, str], str] = {},  # noqa: B006 (read only)
 ) -> dict[str, Any]:
     """The A2C2 head's cost on the tick budget, for the JSON's top level: p50 / p99 at batch 1
     (a robot; `a2c2.time_per_tick` on the first head of the sweep, in this process) and
     the median of the sweep's per-point p50 / p99 (every env of a point in one call)."""
     from vlash.policies import a2c2
 
-    heads = [
-        c.corrector(t, method(m), st)
-        for c in caches[:1]
-        for st in settings[:1]
-        for t in tasks[:1]
-        for m in methods
-        if method(m).corrector
-    ]
-    if not heads:
+    head = next(
+        (
+            c.corrector(t, method(m), st)
+            for c in caches[:1]
+            for st in settings
+            for t in tasks[:1]
+            for m in methods
+            if method(m).corrector and (st.tag, m) not in skipped
+        ),
+        None,
+    )
+    if head is None:
         return {"corrector_ms_p50": None, "corrector_ms_p99": None}
-    one = a2c2.time_per_tick(heads[0], batch=1)
+    one = a2c2.time_per_tick(head, batch=1)
     return {
         "corrector_ms_p50": one["p50_ms"],
         "corrector_ms_p99": one["p99_ms"],
@@ -996,6 +1041,8 @@ def main(argv: list[str] | None = None) -> int:
                         f"no {method(name).variant} image checkpoints (vlash.bench.image_train "
                         f"trains {' and '.join(IMAGE_VARIANTS)})"
                     )
+                elif st.observation == "image" and method(name).corrector:
+                    skipped[(st.tag, name)] = "no A2C2 heads for the image checkpoints"
         # fail before running anything if a checkpoint is missing (all of them, with the
         # commands that train them) or recorded with other demo settings
         commands, count = [], 0
@@ -1225,7 +1272,7 @@ def main(argv: list[str] | None = None) -> int:
             },
         },
         "methods": {k: v.to_dict() for k, v in METHODS.items() if k in methods},
-        **corrector_cost(caches, settings, tasks, methods, per_set),
+        **corrector_cost(caches, settings, tasks, methods, per_set, skipped),
         "machine": machine(),
         "throughput": throughput,
         "targets": targets if len(settings) > 1 else targets[settings[0].tag],
