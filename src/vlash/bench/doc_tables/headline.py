@@ -19,15 +19,13 @@ SOURCES = (
 
 
 def _study(payload: dict[str, Any], delay: int) -> dict[str, float]:
-    """Task-mean success at `delay` of the H = 8, fixed-latency sweep (sync: Δ = 0, same K)."""
+    """Task-mean success at `delay` of the dynamics suite's H = 8, fixed-latency, delta-action
+    sweep on symbolic observations (sync: Δ = 0, same K)."""
     out = {}
+    want = ("mean", 8, "fixed", "delta", "dynamics", "symbolic")
     for r in payload["results"]:
-        if (r["task"], r["chunk"], r["latency_model"], r["action_kind"]) != (
-            "mean",
-            8,
-            "fixed",
-            "delta",
-        ):
+        axes = ("task", "chunk", "latency_model", "action_kind", "suite", "observation")
+        if tuple(r.get(a) for a in axes) != want:
             continue
         sync = payload["methods"][r["method"]]["mode"] == "sync"
         if r["horizon"] == delay and r["delay"] == (0 if sync else delay):

@@ -121,7 +121,31 @@ def rollforward(payload: dict[str, Any]) -> str:
     return out
 
 
+def image_offsets(payload: dict[str, Any]) -> str:
+    """`vlash.bench.image_offsets`: per variant and δ, the chunk's rms error against the
+    offset label under the three inputs, mean ± 95 % over training seeds."""
+    cfg = payload["config"]
+    body = []
+    for r in payload["results"]:
+        cells = [r["variant"], str(r["delta"]), f"{r['arm_px']:.1f}"]
+        cells += [f"{r[c]:.3f} ±{r[f'{c}_ci95']:.3f}" for c in ("stale", "synced", "fresh")]
+        cells += [f"{r['arm_cost']:+.3f}", f"{r['world_cost']:+.3f}"]
+        body.append(cells)
+    rms = payload["results"][0]["label_rms"]
+    head = (
+        f"{cfg['task']}, small VLA on {cfg['envs']} held-out expert episodes "
+        f"({payload['samples']} samples), {len(cfg['checkpoints'])} training seeds; rms error "
+        f"of the chunk against the offset label a_(t+δ : t+δ+{payload['horizon']}) (the "
+        f"label's own rms: {rms:.3f}), mean ± 95 % over seeds. stale: frame at t, state at t+δ "
+        "(the training pair, VLASH's input); synced: the frame's arm redrawn at t+δ; fresh: "
+        "the frame of t+δ. arm px: how far the end effector moved in δ ticks, in pixels."
+    )
+    header = ["variant", "δ", "arm px", "stale", "synced", "fresh", "arm cost", "world cost"]
+    return f"{head}\n\n" + md(header, body)
+
+
 TABLES = (
+    Table("v2_image_offsets", ("image_offsets.json",), image_offsets),
     Table(
         "v2_expert_ceilings",
         ("expert_delays_v2_kinematic.json", "expert_delays_v2_dynamics.json"),
