@@ -453,6 +453,6 @@ def test_action_noise_is_per_suite(ckpts):
         delays.parse_action_noise(["dynamics=lots"])
     cache = delays.PolicyCache(ckpts, action_noise={"dynamics": 0.1})
     cache.get("goalie", delays.method("naive"))  # kinematic at noise 0: the tiny checkpoint
-    assert "--action-noise 0.1" in cache.train_command(
+    assert "--action_noise 0.1" in cache.train_command(
         "goalie", "plain", delays.Setting("dynamics")
     )

@@ -256,6 +256,23 @@ def test_the_image_study_runs_on_the_shipped_image_checkpoints(tmp_path, capsys)
         delays.main(["--study", "--observations=image,symbolic", "--n=2"])
 
 
+def test_the_quick_study_covers_both_suites_both_action_kinds_and_images(tmp_path):
+    """`--study --quick` with nothing restricted runs the symbolic study (dynamics, delta and
+    absolute) and its image part (kinematic, frames) and writes one merged JSON."""
+    out = tmp_path / "quick.json"
+    argv = ["--study", "--quick", "--methods=naive", "--delays=2", "--n=1", "--jobs=1",
+            f"--out={tmp_path / 'o'}", f"--json={out}"]  # fmt: skip
+    assert delays.main(argv) == 0
+    rows = json.loads(out.read_text())["results"]
+    axes = {(r["suite"], r["action_kind"], r["observation"]) for r in rows}
+    assert axes == {
+        ("dynamics", "delta", "symbolic"),
+        ("dynamics", "absolute", "symbolic"),
+        ("kinematic", "delta", "image"),
+    }
+    assert (tmp_path / "o" / "delays.json").is_file()
+
+
 def test_chunk_size_and_dmax_are_training_settings(seeds, tmp_path, capsys):
     """--horizon / --max-offset: H and d_max for the offsets, training-time RTC and the heads;
     a cached checkpoint of another H is refused, not silently reused."""

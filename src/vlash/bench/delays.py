@@ -1001,11 +1001,46 @@ class DelaysBenchConfig:
 PROG = "vlash bench delays"
 
 
+def quick_study(cfg: DelaysBenchConfig, argv: list[str]) -> int:
+    """`--study --quick` with nothing restricted: the symbolic study (dynamics suite, delta
+    and absolute) and its image part (kinematic suite, frames) as two sweeps, merged into one
+    JSON (`methods_report.merge`) at `<out>/delays.json` and `--json`."""
+    import json
+
+    from vlash.bench import methods_report
+
+    out = Path(cfg.out)
+    files = []
+    for obs in ("symbolic", "image"):
+        part = out / obs
+        code = main([*argv, f"--observations={obs}", f"--out={part}", f"--json={part}.json"])
+        if code:
+            return code
+        files.append(Path(f"{part}.json"))
+    merged = methods_report.merge(
+        [json.loads(f.read_text()) for f in files], [f.name for f in files]
+    )
+    write_json(out / "delays.json", merged)
+    if cfg.json:
+        write_json(cfg.json, merged)
+    print(
+        f"\nquick study: {len(merged['results'])} rows ({', '.join(f.name for f in files)}) -> {out / 'delays.json'}"
+    )
+    return 0
+
+
 def main(argv: list[str] | None = None) -> int:
+    import sys
+
     from vlash.sim import tasks as _tasks
 
+    argv = list(sys.argv[1:] if argv is None else argv)
+    given = parse(DelaysBenchConfig, argv, prog=PROG)
+    whole = (given.observations, given.tasks, given.checkpoints) == (None, None, None)
+    if given.study is not None and given.quick and whole:
+        return quick_study(given, argv)
     try:
-        cfg = resolve(parse(DelaysBenchConfig, argv, prog=PROG))
+        cfg = resolve(given)
     except ValueError as e:
         raise usage_error(PROG, str(e)) from None
     assert cfg.n is not None  # resolve() fills it
