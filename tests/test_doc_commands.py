@@ -53,7 +53,8 @@ def documented_commands() -> list[tuple[str, list[str]]]:
     return out
 
 
-COMMANDS = documented_commands()
+COMMANDS = list({tuple(argv): (w, argv) for w, argv in documented_commands()}.values())
+"""Each distinct command once (a page may repeat one)."""
 
 
 class Parsed(Exception):
