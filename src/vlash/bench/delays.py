@@ -752,55 +752,47 @@ def study_root(chunk: int, seed: int) -> Path:
 
 
 def study_defaults(cfg: DelaysBenchConfig) -> DelaysBenchConfig:
-    """`cfg` with what `--study H` sets filled where the command line left it unset
-    (ValueError for an H with no study)."""
+    """`cfg` with what `--study H` sets filled where the command line left it unset: the
+    symbolic study, or with `--observations=image` its image part (`IMAGE_STUDY`)
+    (ValueError for an H with no study, or images mixed with symbolic)."""
     if cfg.study is None or cfg.study not in STUDY["chunks"]:
         raise ValueError(f"--study: no study at H={cfg.study}; valid: {list(STUDY['chunks'])}")
     chunk = STUDY["chunks"][cfg.study]
+    part: dict[str, Any]
     if cfg.observations is not None and "image" in cfg.observations:
-        return _image_study_defaults(cfg, chunk)
-    kinds = chunk.get("quick_action_kinds", ["delta"]) if cfg.quick else ["delta"]
+        if cfg.observations != ("image",) or cfg.study != IMAGE_STUDY["chunk"]:
+            raise ValueError(
+                f"--study --observations=image: the image study is its own sweep at H = "
+                f"{IMAGE_STUDY['chunk']} (--observations=image alone, not with symbolic)"
+            )
+        part = {
+            "tasks": IMAGE_STUDY["tasks"],
+            "methods": IMAGE_STUDY["methods"],
+            "suites": [IMAGE_STUDY["suite"]],
+            "action_kinds": ["delta"],
+            "action_noise": ["0"],
+            "latency_models": ["fixed"],
+        }
+    else:
+        part = {
+            "tasks": STUDY["tasks"],
+            "methods": STUDY_METHODS,
+            "suites": ["dynamics"],
+            "action_kinds": chunk.get("quick_action_kinds", ["delta"]) if cfg.quick else ["delta"],
+            "action_noise": ["dynamics=0.1"],
+            "latency_models": chunk.get("latency_models", STUDY["latency_models"]),
+        }
     delays = cfg.delays
     if delays == DELAYS:
         delays = tuple(chunk["delays"][::2] if cfg.quick else chunk["delays"])
+    filled: dict[str, Any] = {k: getattr(cfg, k) or tuple(v) for k, v in part.items()}
     return dataclasses.replace(
         cfg,
         checkpoints=cfg.checkpoints or tuple(str(study_root(cfg.study, s)) for s in STUDY["seeds"]),
-        tasks=cfg.tasks or tuple(STUDY["tasks"]),
-        methods=cfg.methods or STUDY_METHODS,
-        suites=cfg.suites or ("dynamics",),
-        action_kinds=cfg.action_kinds or tuple(kinds),
-        action_noise=cfg.action_noise or ("dynamics=0.1",),
-        latency_models=cfg.latency_models
-        or tuple(chunk.get("latency_models", STUDY["latency_models"])),
         n=cfg.n or (STUDY["quick_n"] if cfg.quick else STUDY["n"]),
         horizons=() if cfg.horizons is None else cfg.horizons,
         delays=delays,
-    )
-
-
-def _image_study_defaults(cfg: DelaysBenchConfig, chunk: dict[str, Any]) -> DelaysBenchConfig:
-    if cfg.observations != ("image",) or cfg.study != IMAGE_STUDY["chunk"]:
-        raise ValueError(
-            f"--study --observations=image: the image study is its own sweep at H = "
-            f"{IMAGE_STUDY['chunk']} (--observations=image alone, not with symbolic)"
-        )
-    delays = cfg.delays
-    if delays == DELAYS:
-        delays = tuple(chunk["delays"][::2] if cfg.quick else chunk["delays"])
-    return dataclasses.replace(
-        cfg,
-        checkpoints=cfg.checkpoints
-        or tuple(str(study_root(IMAGE_STUDY["chunk"], s)) for s in STUDY["seeds"]),
-        tasks=cfg.tasks or tuple(IMAGE_STUDY["tasks"]),
-        methods=cfg.methods or tuple(IMAGE_STUDY["methods"]),
-        suites=cfg.suites or (IMAGE_STUDY["suite"],),
-        action_kinds=cfg.action_kinds or ("delta",),
-        action_noise=cfg.action_noise or ("0",),
-        latency_models=cfg.latency_models or ("fixed",),
-        n=cfg.n or (STUDY["quick_n"] if cfg.quick else STUDY["n"]),
-        horizons=() if cfg.horizons is None else cfg.horizons,
-        delays=delays,
+        **filled,
     )
 
 
