@@ -12,11 +12,32 @@ import dataclasses
 import typing
 from typing import Any, Literal
 
+from vlash.cli_args import option
+from vlash.runtime.modes import MODES, PREFIX_MODES, ModeName
+
 ClockName = Literal["wall", "sim"]
 """wall: real background inference; sim: inference takes exactly `sim_delay` ticks."""
 DemoWorker = Literal["process", "thread"]
 """Where inference runs under the wall clock."""
 # named, not inline: draccus drops the help text of a field whose annotation has quotes
+
+
+@dataclasses.dataclass
+class DemoConfig:
+    """What both demos share: the modes side by side, the clock, where inference runs."""
+
+    modes: list[ModeName] = option(
+        [m for m in MODES if m not in PREFIX_MODES],
+        help="modes run side by side (the prefix modes need a policy trained with "
+        "training-time RTC)",
+    )
+    clock: ClockName = "wall"
+    """wall: real background inference; sim: inference takes exactly `sim_delay` ticks."""
+    worker: DemoWorker = "process"
+    """Where inference runs under the wall clock."""
+
+    def __post_init__(self) -> None:
+        check_choices(self)
 
 
 def check_choices(cfg: Any) -> None:

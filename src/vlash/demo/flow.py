@@ -25,10 +25,8 @@ from typing import Any
 
 import numpy as np
 
-from vlash.cli_args import option
-from vlash.demo import ClockName, DemoWorker, check_choices
+from vlash.demo import DemoConfig
 from vlash.report import machine, table, write_json
-from vlash.runtime.modes import MODES, PREFIX_MODES, ModeName
 
 ASSETS = Path(__file__).parent.parent / "assets"
 DEFAULT_CHECKPOINT = ASSETS / "goalie-delta-offsets"
@@ -51,16 +49,7 @@ COLUMNS = [
 
 
 @dataclass
-class FlowDemoConfig:
-    modes: list[ModeName] = option(
-        [m for m in MODES if m not in PREFIX_MODES],
-        help="modes run side by side (the prefix modes need a policy trained with "
-        "training-time RTC)",
-    )
-    clock: ClockName = "wall"
-    """wall: real background inference; sim: inference takes exactly `sim_delay` ticks."""
-    worker: DemoWorker = "process"
-    """Where inference runs under the wall clock."""
+class FlowDemoConfig(DemoConfig):
     checkpoint: str | None = None
     """VLASH's checkpoint directory, trained with offsets (default: the shipped one)."""
     baseline_checkpoint: str | None = None
@@ -90,9 +79,6 @@ class FlowDemoConfig:
     """Where the table, JSON and GIF go."""
     json: str | None = None
     """Also write the JSON here."""
-
-    def __post_init__(self) -> None:
-        check_choices(self)
 
 
 def _load(path: str | Path, **kw: Any) -> tuple[Any, Any]:

@@ -10,10 +10,8 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Literal
 
-from vlash.cli_args import option
-from vlash.demo import ClockName, DemoWorker, check_choices
+from vlash.demo import DemoConfig
 from vlash.report import machine, table, write_json
-from vlash.runtime.modes import MODES, PREFIX_MODES, ModeName
 
 ActionKindName = Literal["delta", "absolute"]
 
@@ -32,16 +30,7 @@ COLUMNS = [
 
 
 @dataclass
-class ScriptedDemoConfig:
-    modes: list[ModeName] = option(
-        [m for m in MODES if m not in PREFIX_MODES],
-        help="modes run side by side (the prefix modes need a policy trained with "
-        "training-time RTC)",
-    )
-    clock: ClockName = "wall"
-    """wall: real background inference; sim: inference takes exactly `sim_delay` ticks."""
-    worker: DemoWorker = "process"
-    """Where inference runs under the wall clock."""
+class ScriptedDemoConfig(DemoConfig):
     fps: float = 50.0
     """Control rate."""
     inference_ms: float = 60.0
@@ -66,9 +55,6 @@ class ScriptedDemoConfig:
     """Where the table, JSON and GIF go."""
     json: str | None = None
     """Also write the JSON here."""
-
-    def __post_init__(self) -> None:
-        check_choices(self)
 
 
 def run(cfg: ScriptedDemoConfig) -> dict[str, Any]:
