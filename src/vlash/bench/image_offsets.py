@@ -178,23 +178,17 @@ def measure(cfg: ImageOffsetsConfig) -> dict[str, Any]:
     ticks = sample_ticks(ep.length, max(cfg.delays) + horizon, cfg.samples_per_env, cfg.seed)
     b = np.array([i for i, _ in ticks])
     t = np.array([j for _, j in ticks])
-    arm = ep.state
+    ee = end_effector(_image_obs.task_config(cfg.task).arm, ep.state)  # [B, T, 2]
     arm_px = {
-        d: float(
-            np.linalg.norm(
-                end_effector(_image_obs.task_config(cfg.task).arm, arm[b, t + d])
-                - end_effector(_image_obs.task_config(cfg.task).arm, arm[b, t]),
-                axis=-1,
-            ).mean()
-            / ep.pixel
-        )
+        d: float(np.linalg.norm(ee[b, t + d] - ee[b, t], axis=-1).mean() / ep.pixel)
         for d in cfg.delays
     }
+    targets = {d: label(ep, ticks, d, horizon) for d in cfg.delays}  # the same for every policy
     per_seed: list[dict[str, Any]] = []
     bar = tqdm(total=len(policies) * len(cfg.delays), desc="image offsets", unit="pt")
     for (i, v), (policy, _meta) in policies.items():
         for d in cfg.delays:
-            target = label(ep, ticks, d, horizon)
+            target = targets[d]
             scale = float(np.sqrt((target**2).mean()))
             row: dict[str, Any] = {"training_seed_index": i, "variant": v, "delta": d}
             for c in CONDITIONS:
