@@ -54,6 +54,8 @@ EVAL_METHODS = tuple(
 )
 """Registry methods that run on the one `--policy` (its variant is the user's checkpoint):
 the analytic roll-forward (or `--estimator`), RTC's guided soft mask."""
+METHODS_WITHOUT_HEAD = tuple(n for n in EVAL_METHODS if not _methods.METHODS[n].corrector)
+"""`EVAL_METHODS` without an A2C2 head: what `vlash eval --env.type` runs (no --corrector)."""
 
 
 def resolve_callable(spec: str) -> Callable[..., Any]:

@@ -151,7 +151,7 @@ def _methods_here() -> tuple[str, ...]:
     `--corrector` here)."""
     from vlash.evaluate import gym_eval
 
-    return tuple(n for n in gym_eval.EVAL_METHODS if not _methods.METHODS[n].corrector)
+    return gym_eval.METHODS_WITHOUT_HEAD
 
 
 def points(

@@ -9,12 +9,8 @@ from typing import Any
 from lerobot.envs.configs import EnvConfig
 
 from vlash.cli_args import option
-from vlash.evaluate.gym_eval import EVAL_METHODS
-from vlash.runtime.methods import METHODS, describe
-
-DELAYS = (0, 1, 2, 3, 4)
-METHODS_HERE = tuple(n for n in EVAL_METHODS if not METHODS[n].corrector)
-"""`vlash eval`'s methods without an A2C2 head (no --corrector in this grammar)."""
+from vlash.evaluate.gym_eval import DELAYS, METHODS_WITHOUT_HEAD
+from vlash.runtime.methods import describe
 
 
 @dataclass(frozen=True)
@@ -35,7 +31,7 @@ class LeRobotEvalConfig:
     methods: tuple[str, ...] = option(
         ("sync", "naive", "vlash"),
         help="alias --modes; methods of the registry (vlash.runtime.methods). Valid: "
-        + describe(METHODS_HERE),
+        + describe(METHODS_WITHOUT_HEAD),
     )
     delays: tuple[int, ...] = DELAYS  # inference delays Δ in control steps
     execution_horizon: int | None = option(
