@@ -75,13 +75,13 @@ def _lerobot_grammar(argv: list[str]) -> bool:
     mapping (a LeRobot EnvConfig); else the gymnasium one (`--env=ID`)."""
     if any(a.startswith("--env.") for a in argv):
         return True
+    import yaml
+
     for i, a in enumerate(argv):
         name, eq, value = a.partition("=")
         if name in ("--config", "--config_path"):
             path = value if eq else (argv[i + 1] if i + 1 < len(argv) else "")
             try:
-                import yaml
-
                 with open(path) as f:
                     return isinstance((yaml.safe_load(f) or {}).get("env"), dict)
             except (OSError, AttributeError, yaml.YAMLError):

@@ -48,10 +48,8 @@ def _unwrap_optional(tp: Any) -> Any:
 
 
 def _is_sequence(tp: Any) -> bool:
-    return typing.get_origin(tp) in (tuple, list, Sequence, typing.Sequence) or tp in (
-        tuple,
-        list,
-    )
+    # get_origin of typing.Sequence[X] is collections.abc.Sequence
+    return typing.get_origin(tp) in (tuple, list, Sequence) or tp in (tuple, list)
 
 
 def _lookup(cls: type, dotted: str) -> tuple[Any, dataclasses.Field | None, bool]:
